@@ -1,0 +1,297 @@
+"""Typed, frozen, validated configuration.
+
+A run is described by one :class:`Config` with five sections (``env``, ``reward``, ``agent``, ``pools``,
+``train``). Config files under ``configs/`` are YAML mappings of the same shape. Every field is checked on load;
+an error names the field, the bad value and what is allowed. Unknown keys are errors.
+
+Units: metres, seconds, radians, rad/s, environment steps.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+Positive = Annotated[float, Field(gt=0)]
+NonNegative = Annotated[float, Field(ge=0)]
+PositiveInt = Annotated[int, Field(gt=0)]
+Fraction = Annotated[float, Field(ge=0, le=1)]
+
+ARENAS = ("open", "corridor_3m", "corridor_2m", "corridor_3m_test", "corridor_2m_test", "maze", "random")
+ALGOS = ("darc", "td3", "ddpg", "da_ddpg")
+
+
+class ConfigError(ValueError):
+    """A config that cannot be used; the message names the field, the value and what is allowed."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid", strict=False, validate_default=True)
+
+
+class EnvConfig(_Section):
+    """The navigation task (algorithm.md section 1, platform.md)."""
+
+    arena: Literal[ARENAS] = "open"
+    robot: Literal["waffle", "burger"] = "waffle"
+    num_envs: PositiveInt = 64
+    control_dt: Positive = 0.1
+    """Seconds per environment step (the policy's control period)."""
+    substeps: PositiveInt = 5
+    """Physics steps per control step; the MJX timestep is control_dt / substeps."""
+    max_steps: PositiveInt = 1000
+    """Episode length limit in steps; reaching it truncates (bootstrap), it is not terminal."""
+    lidar_beams: PositiveInt = 24
+    lidar_fov: Annotated[float, Field(gt=0, le=2 * math.pi)] = math.pi
+    lidar_min_range: Positive = 0.12
+    lidar_max_range: Positive = 3.5
+    lidar_noise: NonNegative = 0.01
+    """Standard deviation of Gaussian range noise in metres (training only; evaluation turns it off)."""
+    goal_radius: Positive = 0.5
+    """Arrival when the distance to the goal is below this (metres)."""
+    collision_distance: Positive = 0.2
+    """d_n: collision when the clearance from the robot's centre to the nearest obstacle is below this."""
+    collision_rule: Literal["clearance", "beams"] = "clearance"
+    """``clearance``: true distance to every obstacle; ``beams``: the paper's rule, min of the beams."""
+    max_angular_velocity: Positive | None = None
+    """Angular range of the action in rad/s; None means the robot's own limit."""
+    fixed_linear_velocity: Positive | None = None
+    """If set, the linear action is ignored and the robot drives at this speed (m/s)."""
+    linear_acceleration: Positive = 2.5
+    angular_acceleration: Positive = 3.2
+    contacts: bool = True
+    """Robot-obstacle contacts in the physics (the episode ends at d_n before contact in any case)."""
+    obstacle_jitter: NonNegative = 0.0
+    """Per-episode uniform displacement (metres) of each movable obstacle of the corridors."""
+    random_layouts: PositiveInt = 1024
+    """Size of the bank of procedural layouts the ``random`` arena draws from at each reset."""
+    grid_resolution: Positive = 0.05
+    """Occupancy-grid cell size (metres) for goal reachability and shortest paths."""
+    goal_clearance: Positive = 0.35
+    """Minimum distance from a goal (and the start) to any obstacle surface (metres)."""
+
+    @model_validator(mode="after")
+    def _check(self) -> EnvConfig:
+        if self.lidar_min_range >= self.lidar_max_range:
+            raise ValueError(
+                f"env.lidar_min_range ({self.lidar_min_range}) must be below env.lidar_max_range "
+                f"({self.lidar_max_range})"
+            )
+        if self.goal_clearance < self.collision_distance:
+            raise ValueError(
+                f"env.goal_clearance ({self.goal_clearance}) must be at least env.collision_distance "
+                f"({self.collision_distance})"
+            )
+        return self
+
+
+class RewardConfig(_Section):
+    """Reward r = r_g + r_w + r_c + r_o + r_v (algorithm.md section 2, signs restored)."""
+
+    goal_reward: float = 400.0
+    progress_gain: float = 420.0
+    """C_g, reward per metre of progress toward the goal."""
+    turn_straight_below: Positive = 0.1
+    turn_sharp_from: Positive = 0.6
+    turn_straight_penalty: float = -0.5
+    turn_mild_penalty: float = -2.0
+    turn_sharp_penalty: float = -100.0
+    collision_penalty: float = -200.0
+    clearance_gain: NonNegative = 20.0
+    """C_c: penalty slope inside the band d_n <= d_min < 2 d_n."""
+    oscillation_gain: NonNegative = 5.0
+    oscillation_threshold: NonNegative = 0.6
+    speed_gain: float = 10.0
+    speed_threshold: NonNegative = 0.2
+    slow_penalty: float = -2.0
+
+    @model_validator(mode="after")
+    def _check(self) -> RewardConfig:
+        if self.turn_straight_below > self.turn_sharp_from:
+            raise ValueError(
+                f"reward.turn_straight_below ({self.turn_straight_below}) must not exceed "
+                f"reward.turn_sharp_from ({self.turn_sharp_from})"
+            )
+        return self
+
+
+class AgentConfig(_Section):
+    """The learner (algorithm.md section 3)."""
+
+    algo: Literal[ALGOS] = "darc"
+    actor_hidden: tuple[PositiveInt, ...] = (300, 400, 400)
+    critic_hidden: tuple[PositiveInt, ...] = (300, 400, 400, 400)
+    """First entry sees the state alone; the action joins before the second."""
+    activation: Literal["relu", "tanh", "elu", "gelu", "silu"] = "relu"
+    actor_lr: Positive = 1e-4
+    critic_lr: Positive = 1e-3
+    tau: Annotated[float, Field(gt=0, le=1)] = 0.001
+    gamma: Annotated[float, Field(ge=0, lt=1)] = 0.99
+    critic_regularization: NonNegative = 0.01
+    """lambda: weight of the penalty on the two critics' disagreement (DARC)."""
+    q_weight: Fraction = 0.1
+    """nu: weight of the min in the soft target (DARC)."""
+    target_noise: NonNegative = 0.2
+    target_noise_clip: NonNegative = 0.5
+    exploration_noise: NonNegative = 0.1
+    policy_delay: PositiveInt = 2
+    """TD3 only: critic updates per actor update."""
+    batch_size: PositiveInt = 256
+
+    @field_validator("actor_hidden", "critic_hidden")
+    @classmethod
+    def _nonempty(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if len(v) == 0:
+            raise ValueError("needs at least one hidden layer")
+        return v
+
+    @model_validator(mode="after")
+    def _check(self) -> AgentConfig:
+        if len(self.critic_hidden) < 2:
+            raise ValueError(
+                f"agent.critic_hidden {list(self.critic_hidden)} needs at least two layers: the state "
+                "layer and one after the action joins"
+            )
+        return self
+
+
+class PoolsConfig(_Section):
+    """The ordinary and excellent replay pools (algorithm.md section 4)."""
+
+    ordinary_capacity: PositiveInt = 1_000_000
+    excellent_capacity: PositiveInt = 1_000_000
+    excellent_quantile: Fraction = 0.1
+    """P: the share of stored experience, by reward, that counts as excellent."""
+    mix_ratio: Fraction = 0.7
+    """M: the share of each batch drawn from the excellent pool."""
+    repartition_every: PositiveInt = 100
+    """K: iterations between re-partitions of the pools."""
+    demonstrations: str | None = None
+    """Path of a recorded demonstration file loaded into the excellent pool at init."""
+    pin_demonstrations: bool = True
+    max_memory_gb: Positive = 16.0
+    """Refuse pools that would take more than this much memory."""
+
+
+class TrainConfig(_Section):
+    """The compiled loop and what the host does between chunks."""
+
+    seed: int = 0
+    total_env_steps: PositiveInt = 1_000_000
+    warmup_transitions: Annotated[int, Field(ge=0)] = 10_000
+    updates_per_iteration: Annotated[int, Field(ge=0)] = 1
+    """U: DARC cross updates (or one update of another algorithm) after each step of all environments."""
+    chunk_iterations: PositiveInt = 100
+    """Iterations per compiled lax.scan chunk; the host logs between chunks."""
+    eval_every: Annotated[int, Field(ge=0)] = 100_000
+    """Environment steps between evaluations (0: only at the end)."""
+    eval_arena: Literal[ARENAS] | None = None
+    """Held-out arena for evaluation; None means the training arena."""
+    eval_envs: PositiveInt = 256
+    eval_episodes: PositiveInt = 256
+    checkpoint_every: Annotated[int, Field(ge=0)] = 200_000
+    keep_checkpoints: PositiveInt = 3
+    checkpoint_pools_max_mb: NonNegative = 2048.0
+    """Pools bigger than this are left out of checkpoints and refilled on resume."""
+
+
+class Config(_Section):
+    env: EnvConfig = EnvConfig()
+    reward: RewardConfig = RewardConfig()
+    agent: AgentConfig = AgentConfig()
+    pools: PoolsConfig = PoolsConfig()
+    train: TrainConfig = TrainConfig()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain nested dict (tuples as lists) suitable for YAML."""
+        return _plain(self.model_dump())
+
+    def replace(self, **sections: Mapping[str, Any]) -> Config:
+        """Copy with some fields of some sections changed, validated: ``cfg.replace(env={"num_envs": 8})``."""
+        data = self.to_dict()
+        for name, fields in sections.items():
+            if name not in data:
+                raise ConfigError(f"unknown config section {name!r}; allowed: {', '.join(data)}")
+            data[name] = {**data[name], **dict(fields)}
+        return from_dict(data)
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, tuple | list):
+        return [_plain(v) for v in x]
+    return x
+
+
+def _format(err: ValidationError, source: str) -> str:
+    lines = []
+    for e in err.errors():
+        loc = ".".join(str(p) for p in e["loc"])
+        where = f"{loc}: " if loc else ""
+        if e["type"] == "extra_forbidden":
+            lines.append(f"{where}unknown key (value {e['input']!r})")
+        else:
+            msg = e["msg"].removeprefix("Value error, ")
+            shown = e["input"] if not isinstance(e["input"], dict) else "{...}"
+            lines.append(f"{where}{msg} (got {shown!r})")
+    return f"invalid config {source}: " + "; ".join(lines)
+
+
+def from_dict(data: Mapping[str, Any] | None, source: str = "") -> Config:
+    """Validate a nested mapping into a :class:`Config`; raises :class:`ConfigError`."""
+    if data is None:
+        data = {}
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"invalid config {source}: the top level must be a mapping of sections")
+    try:
+        return Config.model_validate(dict(data))
+    except ValidationError as err:
+        raise ConfigError(_format(err, source)) from None
+
+
+def load(path: str | Path, overrides: Sequence[str] = ()) -> Config:
+    """Read a YAML config file and apply ``section.field=value`` overrides (values parsed as YAML)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"config file {path} is not valid YAML: {err}") from None
+    return from_dict(apply_overrides(data, overrides), source=str(path))
+
+
+def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
+    """Return ``data`` with each ``section.field=value`` applied; the value is parsed as YAML."""
+    out = {k: dict(v) if isinstance(v, Mapping) else v for k, v in dict(data).items()}
+    for item in overrides:
+        key, sep, raw = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or len(parts) != 2 or not all(parts):
+            raise ConfigError(f"override {item!r} must look like section.field=value")
+        section, name = parts
+        try:
+            value = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            value = raw
+        sec = out.setdefault(section, {})
+        if not isinstance(sec, dict):
+            raise ConfigError(f"override {item!r}: {section!r} is not a section")
+        sec[name] = value
+    return out
+
+
+def builtin_config_path(name: str) -> Path:
+    """Path of a config shipped inside the package (``quick`` is the default run)."""
+    return Path(str(resources.files("darcjax") / "configs" / f"{name}.yaml"))
+
+
+def dump(config: Config, path: str | Path) -> None:
+    Path(path).write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
