@@ -75,6 +75,14 @@ class EnvConfig(_Section):
     """Occupancy-grid cell size (metres) for goal reachability and shortest paths."""
     goal_clearance: Positive = 0.35
     """Minimum distance from a goal (and the start) to any obstacle surface (metres)."""
+    start_variants: PositiveInt = 256
+    """Size of the start bank of the fixed arenas: each variant has its own start yaw, obstacle jitter and
+    precomputed start scan; a reset draws one (the ``random`` arena uses ``random_layouts`` instead)."""
+    goal_candidates: PositiveInt = 256
+    """Reachable goal cells stored per start variant (with their grid shortest-path lengths); a reset
+    draws one."""
+    layout_seed: int = 0
+    """Seed of the host-side generator that builds the bank (start yaws, jitter, goals, random layouts)."""
 
     @model_validator(mode="after")
     def _check(self) -> EnvConfig:
@@ -257,15 +265,37 @@ def from_dict(data: Mapping[str, Any] | None, source: str = "") -> Config:
 
 
 def load(path: str | Path, overrides: Sequence[str] = ()) -> Config:
-    """Read a YAML config file and apply ``section.field=value`` overrides (values parsed as YAML)."""
-    path = Path(path)
+    """Read a YAML config file and apply ``section.field=value`` overrides (values parsed as YAML).
+
+    A file may start from another with a top-level ``base: other.yaml`` (relative to the file); its sections
+    are merged field by field over the base's.
+    """
+    return from_dict(apply_overrides(_read(Path(path), ()), overrides), source=str(path))
+
+
+def _read(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
+    if path.resolve() in seen:
+        raise ConfigError(f"config file {path} includes itself through 'base'")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
         raise ConfigError(f"config file {path} is not valid YAML: {err}") from None
-    return from_dict(apply_overrides(data, overrides), source=str(path))
+    if not isinstance(data, dict):
+        raise ConfigError(f"invalid config {path}: the top level must be a mapping of sections")
+    base = data.pop("base", None)
+    if base is None:
+        return data
+    if not isinstance(base, str):
+        raise ConfigError(f"invalid config {path}: base must be a file name (got {base!r})")
+    merged = _read(path.parent / base, (*seen, path.resolve()))
+    for name, fields in data.items():
+        if isinstance(fields, dict) and isinstance(merged.get(name), dict):
+            merged[name] = {**merged[name], **fields}
+        else:
+            merged[name] = fields
+    return merged
 
 
 def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:

@@ -1,0 +1,3 @@
+from darcjax.train import main
+
+raise SystemExit(main())

@@ -1,0 +1,75 @@
+"""Orbax checkpoints of a run: the last few full train states, and apart the best agent by evaluation.
+
+Layout inside a run folder::
+
+    checkpoints/<env_steps>/   full TrainState (pools left out when too big) + meta.json
+    best/<env_steps>/          the agent state with the best evaluation success so far + meta.json
+
+Orbax writes each checkpoint into a temporary folder and renames it when complete, so a run killed mid-write
+leaves the previous checkpoints intact and :meth:`Checkpoints.latest` never sees the partial one.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import jax
+import orbax.checkpoint as ocp
+
+
+class Checkpoints:
+    """The run folder's two checkpoint managers."""
+
+    def __init__(self, run_dir: str | Path, keep: int) -> None:
+        run_dir = Path(run_dir).absolute()
+        opts = ocp.CheckpointManagerOptions(max_to_keep=keep, create=True, enable_async_checkpointing=False)
+        self._last = ocp.CheckpointManager(run_dir / "checkpoints", options=opts)
+        best = ocp.CheckpointManagerOptions(max_to_keep=1, create=True, enable_async_checkpointing=False)
+        self._best = ocp.CheckpointManager(run_dir / "best", options=best)
+
+    def save(self, step: int, state: Any, meta: dict) -> None:
+        """Save a full train state (a pytree; ``pools`` may be None when left out) at ``step`` env steps."""
+        self._last.save(
+            step, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
+        )
+        self._last.wait_until_finished()
+
+    def save_best(self, step: int, agent_state: Any, meta: dict) -> None:
+        self._best.save(
+            step,
+            args=ocp.args.Composite(state=ocp.args.StandardSave(agent_state), meta=ocp.args.JsonSave(meta)),
+            force=True,
+        )
+        self._best.wait_until_finished()
+
+    def latest(self) -> int | None:
+        return self._last.latest_step()
+
+    def best(self) -> int | None:
+        return self._best.latest_step()
+
+    def steps(self) -> list[int]:
+        return list(self._last.all_steps())
+
+    def meta(self, step: int | None = None, best: bool = False) -> dict:
+        mgr = self._best if best else self._last
+        step = mgr.latest_step() if step is None else step
+        return mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+
+    def restore(self, template: Any, step: int | None = None, best: bool = False) -> tuple[Any, dict]:
+        """Restore the state saved at ``step`` (default the latest) shaped like ``template``."""
+        mgr = self._best if best else self._last
+        step = mgr.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError("no checkpoint")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+        out = mgr.restore(
+            step,
+            args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()),
+        )
+        return out["state"], out["meta"]
+
+    def close(self) -> None:
+        self._last.close()
+        self._best.close()

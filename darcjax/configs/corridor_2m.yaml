@@ -1,0 +1,7 @@
+# PEEMEF-DARC on the 2 m corridor (the paper's Env-2).
+base: corridor_3m.yaml
+env:
+  arena: corridor_2m
+train:
+  total_env_steps: 4000000
+  eval_arena: corridor_2m

@@ -1,0 +1,8 @@
+# Ablation arm: DARC with one uniform replay buffer.
+base: corridor_3m.yaml
+agent:
+  algo: darc
+pools:
+  mix_ratio: 0.0
+  excellent_quantile: 0.0
+  excellent_capacity: 1

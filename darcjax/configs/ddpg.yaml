@@ -1,0 +1,8 @@
+# Ablation arm: DDPG with one uniform replay buffer.
+base: corridor_3m.yaml
+agent:
+  algo: ddpg
+pools:
+  mix_ratio: 0.0
+  excellent_quantile: 0.0
+  excellent_capacity: 1

@@ -1,0 +1,368 @@
+"""``python -m darcjax.train``: run a config, log, evaluate and checkpoint between compiled chunks.
+
+    python -m darcjax.train [--config configs/NAME.yaml] [--set section.field=value ...] [--seeds N]
+                            [--out runs/NAME] [--resume runs/NAME]
+
+With no arguments it runs the shipped ``quick.yaml`` into ``runs/quick-<time>``. The run folder receives
+``config.yaml``, ``run.json``, ``metrics.csv``, TensorBoard events under ``tb/``, orbax checkpoints under
+``checkpoints/`` and ``best/``, and ``eval.json`` at the end. Exit status: 0 done, 2 bad input (nothing
+written), 3 stopped on a non-finite value, 130 interrupted (a checkpoint was written first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from darcjax import __version__, config as cfglib
+from darcjax.checkpoints import Checkpoints
+from darcjax.config import Config, ConfigError
+from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
+from darcjax.runlog import RunLog
+from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys, stats_to_rows
+
+
+class NonFinite(RuntimeError):
+    """Training produced a non-finite loss or parameter."""
+
+
+@dataclass
+class RunResult:
+    run_dir: Path
+    final: dict
+    best: dict | None
+    rows: list[dict] = field(default_factory=list)
+    compile_s: float = 0.0
+    train_s: float = 0.0
+    interrupted: bool = False
+
+
+@dataclass
+class _Compiled:
+    init: Any
+    warmup: Any
+    chunk: Any
+    evaluate: Any
+    check: Any
+
+
+def _compile(tr: Trainer, seeds: int) -> _Compiled:
+    def check(state: Any, stats: Any) -> Any:
+        return finite(state.agent), jax.tree.map(lambda x: jax.numpy.isfinite(x).all(), stats)
+
+    return _Compiled(
+        init=jax.jit(jax.vmap(tr.init)),
+        warmup=jax.jit(jax.vmap(tr.warmup)),
+        chunk=jax.jit(jax.vmap(tr.chunk, in_axes=(0, None))),
+        evaluate=jax.jit(jax.vmap(tr.evaluate)),
+        check=jax.jit(check),
+    )
+
+
+def _shard_seeds(tree: Any, seeds: int) -> Any:
+    """Spread the leading seed axis over all local devices when it divides evenly (else leave as is)."""
+    devices = jax.local_devices()
+    if len(devices) < 2 or seeds % len(devices):
+        return tree
+    mesh = Mesh(np.array(devices), ("seeds",))
+    sharding = NamedSharding(mesh, PartitionSpec("seeds"))
+    return jax.device_put(tree, sharding)
+
+
+def _checkpoint_tree(state: Any, with_pools: bool) -> dict:
+    tree = {"agent": state.agent, "env": state.env, "key": state.key, "env_steps": state.env_steps}
+    if with_pools:
+        tree["pools"] = state.pools
+    return tree
+
+
+def evaluate_agent(
+    tr: Trainer, evaluate_fn: Any, agent_state: Any, key: jax.Array, episodes: int
+) -> Outcomes:
+    """Greedy outcomes of ``episodes`` episodes per seed (rounds of ``train.eval_envs`` environments),
+    concatenated along the environment axis. ``agent_state`` and ``key`` have a leading seed axis."""
+    rounds = math.ceil(episodes / tr.config.train.eval_envs)
+    outs = []
+    for r in range(rounds):
+        keys = jax.vmap(lambda k, r=r: jax.random.fold_in(k, r))(key)
+        outs.append(jax.device_get(evaluate_fn(agent_state, keys)))
+    cat = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outs)
+    keep = lambda x: x[:, :episodes] if x.ndim >= 2 and x.shape[1] >= episodes else x  # noqa: E731
+    return cat.replace(
+        success=keep(cat.success),
+        collision=keep(cat.collision),
+        timeout=keep(cat.timeout),
+        episode_return=keep(cat.episode_return),
+        length=keep(cat.length),
+        path_length=keep(cat.path_length),
+        shortest_path=keep(cat.shortest_path),
+    )
+
+
+def _eval_key(seed: int, env_steps: int, seeds: int) -> jax.Array:
+    base = jax.random.fold_in(jax.random.PRNGKey(seed), 0x5EED)
+    return jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(base, env_steps), i))(np.arange(seeds))
+
+
+def run(
+    config: Config,
+    run_dir: str | Path,
+    seeds: int = 1,
+    resume: bool = False,
+    progress: bool = True,
+    log: Any = print,
+    stop_after_chunks: int | None = None,
+) -> RunResult:
+    """Train ``config`` with ``seeds`` vmapped seeds into ``run_dir`` (created; or continued with ``resume``).
+
+    ``stop_after_chunks`` ends the loop early after that many chunks in this call (tests use it to simulate an
+    interruption); the run can then be resumed.
+    """
+    run_dir = Path(run_dir)
+    tc = config.train
+    if not resume:
+        run_dir.mkdir(parents=True, exist_ok=False)
+        cfglib.dump(config, run_dir / "config.yaml")
+        (run_dir / "run.json").write_text(json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1))
+
+    demos = None
+    if config.pools.demonstrations:
+        from darcjax.demonstrations import load_for_config
+
+        demos = load_for_config(config.pools.demonstrations, config)
+    tr = make_trainer(config, demos)
+    fns = _compile(tr, seeds)
+    from darcjax.algo import pools as poolslib
+
+    pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
+    log(f"pools: {poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size)} x {seeds} seed(s)")
+    with_pools = pool_mb <= tc.checkpoint_pools_max_mb
+    if not with_pools:
+        log(f"pools ({pool_mb:.0f} MB) exceed train.checkpoint_pools_max_mb; checkpoints leave them out")
+
+    ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
+    runlog = RunLog(run_dir)
+    keys = seed_keys(tc.seed, seeds)
+
+    t0 = time.perf_counter()
+    state = _shard_seeds(fns.init(keys), seeds)
+    best_success = -1.0
+    chunk_index = 0
+    wall_before = 0.0
+    if resume:
+        step = ckpt.latest()
+        if step is None:
+            raise FileNotFoundError(f"{run_dir} has no complete checkpoint to resume from")
+        meta = ckpt.meta(step)
+        tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
+        state = state.replace(agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"])
+        if meta["pools_included"]:
+            state = state.replace(pools=tree["pools"])
+        else:
+            log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
+            state = fns.warmup(state)
+        chunk_index = meta["chunk"]
+        best_success = meta["best_success"]
+        wall_before = meta["wall_s"]
+        runlog.truncate(int(meta["env_steps"]))
+        log(f"resumed {run_dir} at {meta['env_steps']} env steps (chunk {chunk_index})")
+    else:
+        state = fns.warmup(state)
+    jax.block_until_ready(state)
+
+    chunk = fns.chunk.lower(state, 0).compile()
+    compile_s = time.perf_counter() - t0
+    log(f"compiled in {compile_s:.1f} s (init, warm-up and one chunk of {tr.steps_per_chunk} env steps)")
+
+    total_chunks = num_chunks(config)
+    env_steps = int(np.asarray(state.env_steps).ravel()[0])
+    warm_steps = tr.warmup_iterations * config.env.num_envs
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=total_chunks * tr.steps_per_chunk, initial=chunk_index * tr.steps_per_chunk,
+                   unit="step", unit_scale=True, dynamic_ncols=True)
+    rows_out: list[dict] = []
+    train_start = time.perf_counter()
+    last_eval = chunk_index * tr.steps_per_chunk
+    last_ckpt = last_eval
+    done_this_call = 0
+
+    def save(step_no: int) -> None:
+        meta = {
+            "env_steps": step_no,
+            "chunk": chunk_index,
+            "best_success": best_success,
+            "wall_s": wall_before + time.perf_counter() - train_start,
+            "pools_included": with_pools,
+            "seeds": seeds,
+        }
+        ckpt.save(step_no, _checkpoint_tree(state, with_pools), meta)
+
+    def evaluate_now(step_no: int) -> dict:
+        nonlocal best_success
+        out = evaluate_agent(tr, fns.evaluate, state.agent, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes)
+        summary = summarize(out)
+        summary["per_seed"] = summarize_per_seed(out)
+        if summary["success_rate"] > best_success:
+            best_success = summary["success_rate"]
+            ckpt.save_best(step_no, state.agent, {"env_steps": step_no, **{k: v for k, v in summary.items()}})
+        return summary
+
+    interrupted = False
+    last_eval_summary: dict | None = None
+    try:
+        while chunk_index < total_chunks:
+            prev_state = state
+            new_state, stats = chunk(state, chunk_index * tc.chunk_iterations)
+            ok_agent, ok_stats = fns.check(new_state, stats)
+            if not bool(ok_agent) or not all(bool(v) for v in jax.tree.leaves(ok_stats)):
+                bad = [k for k, v in zip(_stat_names(stats), jax.tree.leaves(ok_stats), strict=True) if not bool(v)]
+                what = ", ".join(bad) if bad else "agent parameters"
+                last = ckpt.latest()
+                raise NonFinite(
+                    f"non-finite {what} in the chunk ending at env step "
+                    f"{warm_steps + (chunk_index + 1) * tr.steps_per_chunk}; training stopped; last good "
+                    f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}"
+                )
+            state = new_state
+            del prev_state
+            chunk_index += 1
+            done_this_call += 1
+            trained = chunk_index * tr.steps_per_chunk
+            env_steps = warm_steps + trained
+            wall = wall_before + time.perf_counter() - train_start
+            rows = stats_to_rows(stats)
+            sps = (done_this_call * tr.steps_per_chunk * seeds) / max(time.perf_counter() - train_start, 1e-9)
+            for i, r in enumerate(rows):
+                r.update(env_steps=env_steps, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
+            if tc.eval_every and trained - last_eval >= tc.eval_every and chunk_index < total_chunks:
+                last_eval = trained
+                last_eval_summary = evaluate_now(env_steps)
+                for r, s in zip(rows, last_eval_summary["per_seed"], strict=True):
+                    r.update({f"eval_{k}": v for k, v in s.items() if k != "episodes"})
+            runlog.write(rows)
+            rows_out.extend(rows)
+            if tc.checkpoint_every and trained - last_ckpt >= tc.checkpoint_every and chunk_index < total_chunks:
+                last_ckpt = trained
+                save(env_steps)
+            if bar is not None:
+                sr = np.nanmean([r["success_rate"] for r in rows])
+                post = {"steps/s": f"{sps:,.0f}", "success": f"{sr:.2f}"}
+                if last_eval_summary:
+                    post["eval"] = f"{last_eval_summary['success_rate']:.2f}"
+                bar.set_postfix(post, refresh=False)
+                bar.update(tr.steps_per_chunk)
+            if stop_after_chunks is not None and done_this_call >= stop_after_chunks:
+                break
+    except KeyboardInterrupt:
+        interrupted = True
+        log(f"\ninterrupted: saving a checkpoint at {env_steps} env steps")
+        save(env_steps)
+    finally:
+        if bar is not None:
+            bar.close()
+    train_s = time.perf_counter() - train_start
+    if interrupted or chunk_index < total_chunks:
+        if not interrupted:
+            save(env_steps)
+        ckpt.close()
+        runlog.close()
+        return RunResult(run_dir, {}, None, rows_out, compile_s, train_s, interrupted)
+
+    final = evaluate_now(env_steps)
+    save(env_steps)
+    best_step = ckpt.best()
+    best = ckpt.meta(best_step, best=True) if best_step is not None else None
+    (run_dir / "eval.json").write_text(json.dumps({"final": {"env_steps": env_steps, **final}, "best": best}, indent=1))
+    log(
+        f"done: {env_steps} env steps, train {train_s:.1f} s + compile {compile_s:.1f} s; final greedy success "
+        f"{final['success_rate']:.3f} on {final['episodes']} episodes; best {best_success:.3f}"
+    )
+    ckpt.close()
+    runlog.close()
+    return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
+
+
+def _stat_names(stats: Any) -> list[str]:
+    paths = jax.tree_util.tree_flatten_with_path(stats)[0]
+    return [jax.tree_util.keystr(p).strip(".[]'") for p, _ in paths]
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, status 2
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
+    """Validate the command line completely before anything touches the disk."""
+    p = _Parser(prog="python -m darcjax.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", help="YAML config file (default: the shipped quick.yaml)")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override a field")
+    p.add_argument("--seeds", type=int, default=None, help="independent seeds trained in one program")
+    p.add_argument("--out", help="new run folder (default runs/<config>-<time>)")
+    p.add_argument("--resume", help="continue the run in this folder from its last checkpoint")
+    a = p.parse_args(argv)
+    if a.resume:
+        if a.config or a.set or a.out or a.seeds:
+            p.error("--resume takes the run's own config and seeds; do not combine it with --config/--set/--out/--seeds")
+        run_dir = Path(a.resume)
+        if not (run_dir / "config.yaml").is_file():
+            p.error(f"--resume {run_dir}: not a run folder (no config.yaml)")
+        try:
+            cfg = cfglib.load(run_dir / "config.yaml")
+        except ConfigError as e:
+            p.error(str(e))
+        seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+        if Checkpoints(run_dir, cfg.train.keep_checkpoints).latest() is None:
+            p.error(f"--resume {run_dir}: no complete checkpoint to resume from")
+        return cfg, run_dir, seeds, True
+    path = Path(a.config) if a.config else cfglib.builtin_config_path("quick")
+    try:
+        cfg = cfglib.load(path, a.set)
+    except ConfigError as e:
+        p.error(str(e))
+    seeds = 1 if a.seeds is None else a.seeds
+    if seeds < 1:
+        p.error(f"--seeds must be at least 1 (got {seeds})")
+    run_dir = Path(a.out) if a.out else Path("runs") / f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    if run_dir.exists():
+        p.error(f"run folder {run_dir} already exists; pass --resume {run_dir} to continue it or choose another --out")
+    if cfg.pools.demonstrations and not Path(cfg.pools.demonstrations).is_file():
+        p.error(f"pools.demonstrations: file not found: {cfg.pools.demonstrations}")
+    return cfg, run_dir, seeds, False
+
+
+def main(argv: list[str] | None = None) -> int:
+    cfg, run_dir, seeds, resume = parse_args(argv)
+    try:
+        from darcjax.algo import pools as poolslib
+
+        poolslib.check_memory(cfg.pools, 28, 2, seeds=seeds)
+    except ValueError as e:
+        print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
+        return 2
+    print(f"darcjax {__version__} | jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()} | "
+          f"run {run_dir} | {cfg.env.arena} | {cfg.agent.algo} | {seeds} seed(s)")
+    try:
+        result = run(cfg, run_dir, seeds=seeds, resume=resume)
+    except NonFinite as e:
+        print(f"python -m darcjax.train: {e}", file=sys.stderr)
+        return 3
+    return 130 if result.interrupted else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+from pathlib import Path
+
+import pydantic
+import pytest
+
+from darcjax import config as cfglib
+from darcjax.config import ConfigError
+
+CONFIGS = sorted(Path(__file__).parent.parent.joinpath("configs").glob("*.yaml"))
+
+
+def test_shipped_configs_all_load():
+    names = {p.stem for p in CONFIGS}
+    for required in ("quick", "corridor_3m", "corridor_2m", "maze", "ddpg", "td3", "da_ddpg", "darc",
+                     "peemef_darc", "paper_literal"):
+        assert required in names
+    for p in CONFIGS:
+        cfglib.load(p)
+
+
+def test_quick_is_the_packaged_default():
+    c = cfglib.load(cfglib.builtin_config_path("quick"))
+    assert c.env.arena == "open"
+
+
+def test_unknown_key_is_an_error_naming_it(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("env:\n  arena: open\n  num_env: 3\n")
+    with pytest.raises(ConfigError, match=r"env\.num_env: unknown key"):
+        cfglib.load(f)
+    f.write_text("enviroment:\n  arena: open\n")
+    with pytest.raises(ConfigError, match="enviroment: unknown key"):
+        cfglib.load(f)
+
+
+@pytest.mark.parametrize(
+    ("override", "pattern"),
+    [
+        ("env.num_envs=0", r"env\.num_envs: Input should be greater than 0 \(got 0\)"),
+        ("env.arena=moon", r"env\.arena: Input should be 'open', .*'random' \(got 'moon'\)"),
+        ("agent.algo=sac", r"agent\.algo: Input should be 'darc', 'td3', 'ddpg' or 'da_ddpg' \(got 'sac'\)"),
+        ("pools.mix_ratio=1.5", r"pools\.mix_ratio: Input should be less than or equal to 1 \(got 1.5\)"),
+        ("agent.gamma=1.0", r"agent\.gamma: Input should be less than 1"),
+        ("agent.batch_size=big", r"agent\.batch_size: Input should be a valid integer"),
+        ("env.lidar_min_range=4.0", r"lidar_min_range \(4.0\) must be below env.lidar_max_range \(3.5\)"),
+        ("agent.critic_hidden=[64]", r"needs at least two layers"),
+    ],
+)
+def test_bad_values_name_field_value_and_allowed(override, pattern):
+    with pytest.raises(ConfigError, match=pattern):
+        cfglib.load(cfglib.builtin_config_path("quick"), [override])
+
+
+def test_override_syntax_errors():
+    with pytest.raises(ConfigError, match="section.field=value"):
+        cfglib.load(cfglib.builtin_config_path("quick"), ["num_envs=3"])
+    with pytest.raises(ConfigError, match="section.field=value"):
+        cfglib.load(cfglib.builtin_config_path("quick"), ["env.num_envs"])
+
+
+def test_overrides_parse_yaml_values():
+    c = cfglib.load(cfglib.builtin_config_path("quick"), ["env.num_envs=8", "agent.actor_hidden=[16, 16]",
+                                                          "env.max_angular_velocity=null"])
+    assert c.env.num_envs == 8
+    assert c.agent.actor_hidden == (16, 16)
+    assert c.env.max_angular_velocity is None
+
+
+def test_base_merges_field_by_field(tmp_path):
+    (tmp_path / "a.yaml").write_text("env:\n  arena: maze\n  num_envs: 7\nagent:\n  tau: 0.01\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\nenv:\n  num_envs: 9\n")
+    c = cfglib.load(tmp_path / "b.yaml")
+    assert (c.env.arena, c.env.num_envs, c.agent.tau) == ("maze", 9, 0.01)
+    (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
+    with pytest.raises(ConfigError, match="includes itself"):
+        cfglib.load(tmp_path / "loop.yaml")
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(ConfigError, match="not found"):
+        cfglib.load(tmp_path / "nope.yaml")
+    (tmp_path / "bad.yaml").write_text("env: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        cfglib.load(tmp_path / "bad.yaml")
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    with pytest.raises(ConfigError, match="mapping"):
+        cfglib.load(tmp_path / "list.yaml")
+
+
+def test_frozen_and_round_trip(tmp_path):
+    c = cfglib.load(cfglib.builtin_config_path("quick"), ["agent.actor_hidden=[8, 4]"])
+    with pytest.raises(pydantic.ValidationError):
+        c.env.num_envs = 3
+    cfglib.dump(c, tmp_path / "out.yaml")
+    assert cfglib.load(tmp_path / "out.yaml") == c
+    assert hash(c) == hash(cfglib.load(tmp_path / "out.yaml"))
+
+
+def test_replace_validates():
+    c = cfglib.Config()
+    assert c.replace(env={"num_envs": 4}).env.num_envs == 4
+    with pytest.raises(ConfigError, match="num_envs"):
+        c.replace(env={"num_envs": -4})
+    with pytest.raises(ConfigError, match="unknown config section"):
+        c.replace(nope={"a": 1})
