@@ -2,8 +2,11 @@
 
 Layout inside a run folder::
 
-    checkpoints/<env_steps>/   full TrainState (pools left out when too big) + meta.json
-    best/<env_steps>/          the agent state with the best evaluation success so far + meta.json
+    checkpoints/<env_steps>/   full TrainState (pools left out when too big), the agent alone, meta.json
+    best/<env_steps>/          the agent state with the best evaluation success so far, meta.json
+
+The agent is stored on its own beside the full state so evaluation and export restore it without
+knowing the shapes of the pools and environments.
 
 Orbax writes each checkpoint into a temporary folder and renames it when complete, so a run killed mid-write
 leaves the previous checkpoints intact and :meth:`Checkpoints.latest` never sees the partial one.
@@ -28,19 +31,19 @@ class Checkpoints:
         best = ocp.CheckpointManagerOptions(max_to_keep=1, create=True, enable_async_checkpointing=False)
         self._best = ocp.CheckpointManager(run_dir / "best", options=best)
 
-    def save(self, step: int, state: Any, meta: dict) -> None:
-        """Save a full train state (a pytree; ``pools`` may be None when left out) at ``step`` env steps."""
-        self._last.save(
-            step, args=ocp.args.Composite(state=ocp.args.StandardSave(state), meta=ocp.args.JsonSave(meta))
+    def save(self, step: int, state: dict, meta: dict) -> None:
+        """Save a full train state (a dict pytree with an ``agent`` entry) at ``step`` env steps."""
+        args = ocp.args.Composite(
+            state=ocp.args.StandardSave(state),
+            agent=ocp.args.StandardSave(state["agent"]),
+            meta=ocp.args.JsonSave(meta),
         )
+        self._last.save(step, args=args)
         self._last.wait_until_finished()
 
     def save_best(self, step: int, agent_state: Any, meta: dict) -> None:
-        self._best.save(
-            step,
-            args=ocp.args.Composite(state=ocp.args.StandardSave(agent_state), meta=ocp.args.JsonSave(meta)),
-            force=True,
-        )
+        args = ocp.args.Composite(agent=ocp.args.StandardSave(agent_state), meta=ocp.args.JsonSave(meta))
+        self._best.save(step, args=args, force=True)
         self._best.wait_until_finished()
 
     def latest(self) -> int | None:
@@ -57,18 +60,23 @@ class Checkpoints:
         step = mgr.latest_step() if step is None else step
         return mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
 
-    def restore(self, template: Any, step: int | None = None, best: bool = False) -> tuple[Any, dict]:
-        """Restore the state saved at ``step`` (default the latest) shaped like ``template``."""
-        mgr = self._best if best else self._last
+    def restore(self, template: Any, step: int | None = None) -> tuple[Any, dict]:
+        """Restore the full state saved at ``step`` (default the latest) shaped like ``template``."""
+        return self._restore(self._last, "state", template, step)
+
+    def restore_agent(self, template: Any, step: int | None = None, best: bool = False) -> tuple[Any, dict]:
+        """Restore only the agent state of a full (or the best) checkpoint, shaped like ``template``."""
+        return self._restore(self._best if best else self._last, "agent", template, step)
+
+    @staticmethod
+    def _restore(mgr: ocp.CheckpointManager, item: str, template: Any, step: int | None) -> tuple[Any, dict]:
         step = mgr.latest_step() if step is None else step
         if step is None:
-            raise FileNotFoundError("no checkpoint")
+            raise FileNotFoundError(f"no checkpoint in {mgr.directory}")
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
-        out = mgr.restore(
-            step,
-            args=ocp.args.Composite(state=ocp.args.StandardRestore(abstract), meta=ocp.args.JsonRestore()),
-        )
-        return out["state"], out["meta"]
+        args = {item: ocp.args.StandardRestore(abstract), "meta": ocp.args.JsonRestore()}
+        out = mgr.restore(step, args=ocp.args.Composite(**args))
+        return out[item], out["meta"]
 
     def close(self) -> None:
         self._last.close()

@@ -1,0 +1,119 @@
+"""``python -m darcjax.evaluate``: the paper's protocol (random tasks, greedy acting rule, no noise) on any arena.
+
+    python -m darcjax.evaluate --run runs/NAME [--arena NAME] [--episodes 1000] [--json PATH]
+                               [--checkpoint best|last|STEP] [--plot PATH]
+
+Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
+collision_rate, timeout_rate, mean_path_length_m, spl and episodes. ``--plot`` draws a sample of trajectories.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from darcjax import config as cfglib
+from darcjax.checkpoints import Checkpoints
+from darcjax.config import ARENAS, Config, ConfigError
+from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
+
+
+def load_agent(run_dir: str | Path, which: str = "best") -> tuple[Config, int, Any, int]:
+    """(config, seeds, agent state with a leading seed axis, env step) of a run's ``best`` or ``last``
+    checkpoint, or of the full checkpoint at a given env step."""
+    from darcjax.algo import make_agent
+
+    run_dir = Path(run_dir)
+    cfg = cfglib.load(run_dir / "config.yaml")
+    seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    agent = make_agent(cfg.agent, 28, 2)
+    template = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
+    ck = Checkpoints(run_dir, cfg.train.keep_checkpoints)
+    try:
+        best = which == "best" and ck.best() is not None
+        step = None if which in ("best", "last") else int(which)
+        if step is not None and step not in ck.steps():
+            raise FileNotFoundError(f"{run_dir} has no checkpoint at env step {step}; it has {ck.steps()}")
+        state, meta = ck.restore_agent(template, step, best=best)
+        return cfg, seeds, state, int(meta["env_steps"])
+    finally:
+        ck.close()
+
+
+def evaluate_run(
+    run_dir: str | Path, arena: str | None = None, episodes: int = 1000, which: str = "best"
+) -> tuple[dict, Outcomes, Config]:
+    """Evaluate a run's agent on ``episodes`` random tasks per seed of ``arena`` (default: its eval arena)."""
+    from darcjax.train import evaluate_agent
+    from darcjax.trainer import make_trainer
+
+    cfg, seeds, agent_state, step = load_agent(run_dir, which)
+    arena = arena or cfg.train.eval_arena or cfg.env.arena
+    envs = min(episodes, max(cfg.train.eval_envs, 1))
+    cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
+    tr = make_trainer(cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1}))
+    fn = jax.jit(jax.vmap(tr.evaluate))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
+    out = evaluate_agent(tr, fn, agent_state, keys, episodes)
+    summary = summarize(out)
+    summary.update(arena=arena, env_steps=step, checkpoint=which, per_seed=summarize_per_seed(out))
+    return summary, out, cfg
+
+
+def format_table(summary: dict) -> str:
+    cols = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "episodes")
+    lines = [f"{'seed':>6} " + " ".join(f"{c:>18}" for c in cols)]
+    for i, s in enumerate(summary.get("per_seed", [])):
+        lines.append(f"{i:>6} " + " ".join(f"{s[c]:>18.4g}" for c in cols))
+    lines.append(f"{'all':>6} " + " ".join(f"{summary[c]:>18.4g}" for c in cols))
+    return "\n".join(lines)
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = _Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
+    p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
+    p.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--checkpoint", default="best", help="best (default), last, or an env-step number")
+    p.add_argument("--json", help="write the results here")
+    p.add_argument("--plot", help="draw a sample of trajectories into this image file")
+    a = p.parse_args(argv)
+    run_dir = Path(a.run)
+    if not (run_dir / "config.yaml").is_file():
+        p.error(f"--run {run_dir}: not a run folder (no config.yaml)")
+    if a.episodes < 1:
+        p.error(f"--episodes must be at least 1 (got {a.episodes})")
+    if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
+        p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
+    try:
+        summary, out, cfg = evaluate_run(run_dir, a.arena, a.episodes, a.checkpoint)
+    except (ConfigError, FileNotFoundError, ValueError) as e:
+        p.error(str(e))
+    print(f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {a.checkpoint} at "
+          f"{summary['env_steps']} env steps")
+    print(format_table(summary))
+    if a.json:
+        Path(a.json).write_text(json.dumps(summary, indent=1))
+    if a.plot:
+        from darcjax import env as envlib
+        from darcjax.plotting import plot_trajectories
+
+        env = envlib.make(summary["arena"], cfg.env, cfg.reward, lidar_noise=0.0)
+        plot_trajectories(env, jax.tree.map(lambda x: np.asarray(x)[0], out), a.plot)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
