@@ -145,7 +145,7 @@ def run(
     from darcjax.algo import pools as poolslib
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
-    log(f"pools: {poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size)} x {seeds} seed(s)")
+    log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
     with_pools = pool_mb <= tc.checkpoint_pools_max_mb
     if not with_pools:
         log(f"pools ({pool_mb:.0f} MB) exceed train.checkpoint_pools_max_mb; checkpoints leave them out")
@@ -350,7 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from darcjax.algo import pools as poolslib
 
-        poolslib.check_memory(cfg.pools, 28, 2, seeds=seeds)
+        poolslib.check_memory(cfg.pools, 28, 2, copies=seeds)
     except ValueError as e:
         print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
         return 2

@@ -135,8 +135,7 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
     def learn(state: TrainState, key: jax.Array) -> tuple[Any, dict]:
         def one(agent_state: Any, k: jax.Array) -> tuple[Any, dict]:
             k_sample, k_update = jax.random.split(k)
-            keys = jax.random.split(k_sample, agent.minibatches)
-            mb = jax.vmap(lambda kk: pools.sample(state.pools, kk, batch))(keys)
+            mb = pools.sample_minibatches(state.pools, k_sample, agent.minibatches, batch)
             return agent.update(agent_state, mb, k_update)
 
         agent_state, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, tc.updates_per_iteration))
@@ -175,7 +174,7 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
         sums = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
         stats = {k: (v.sum() if k in sums else jax.tree.map(jnp.mean, v)) for k, v in per_it.items()}
         p = state.pools
-        stats["excellent_fraction"] = pools.excellent_size(p) / jnp.maximum(pools.ordinary_size(p), 1)
+        stats["excellent_fraction"] = p.excellent.size / jnp.maximum(p.ordinary.size, 1)
         stats["threshold"] = p.threshold
         return state, ChunkStats(**stats)
 

@@ -1,0 +1,92 @@
+"""Environment throughput: env steps/s of the vmapped ``NavEnv.step`` and of the lidar beams alone.
+
+    python benchmarks/env_throughput.py --arena corridor_3m --num-envs 1,64,1024,4096 --steps 100
+
+One JSON line per batch size. Steps run as a jitted ``lax.scan`` of the vmapped step (random actions drawn
+inside the scan); compile time is excluded (one warm-up call), results are blocked on. ``beams_only`` casts
+the env's B beams from every env's current pose, vmapped over envs, in a scan of the same length.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import mujoco
+
+from darcjax.env import make
+
+
+def _timed(fn, *args, repeats: int = 3) -> float:
+    jax.block_until_ready(fn(*args))  # compile + warm up
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def bench(arena: str, num_envs: int, steps: int, overrides: dict) -> dict:
+    env = make(arena, num_envs=num_envs, **overrides)
+    state = jax.jit(env.reset_batch, static_argnums=1)(jax.random.key(0), num_envs)
+    vstep = jax.vmap(env.step)
+
+    @jax.jit
+    def rollout(state, key):
+        def body(carry, k):
+            s = carry
+            a = jax.random.uniform(k, (num_envs, env.action_size), minval=-1.0, maxval=1.0)
+            s = vstep(s, a)
+            return s, s.reward.sum()
+
+        return jax.lax.scan(body, state, jax.random.split(key, steps))
+
+    vscan = jax.vmap(env.scan)
+
+    @jax.jit
+    def beams(data, pose):
+        def body(p, _):
+            r = vscan(data, p)
+            # Feed the result back so the scan's iterations cannot be hoisted or merged.
+            return p.at[:, 2].add(1e-3 * r[:, 0]), None
+
+        return jax.lax.scan(body, pose, None, length=steps)[0]
+
+    t_env = _timed(rollout, state, jax.random.key(1))
+    t_beams = _timed(beams, state.data, state.data.qpos[:, :3])
+    return {
+        "arena": arena,
+        "num_envs": num_envs,
+        "steps": steps,
+        "device": str(jax.devices()[0].device_kind),
+        "platform": jax.default_backend(),
+        "env_steps_per_s": num_envs * steps / t_env,
+        "beams_only_steps_per_s": num_envs * steps / t_beams,
+        "beams": env.config.lidar_beams,
+        "substeps": env.config.substeps,
+        "contacts": env.config.contacts,
+        "jax": jax.__version__,
+        "mujoco": mujoco.__version__,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--arena", default="corridor_3m")
+    p.add_argument("--num-envs", default="1,64,1024,4096", help="comma-separated batch sizes")
+    p.add_argument("--steps", type=int, default=100, help="env steps per timed rollout")
+    p.add_argument("--no-contacts", action="store_true", help="env.contacts=False")
+    p.add_argument("--start-variants", type=int, default=None)
+    args = p.parse_args()
+    overrides: dict = {"contacts": not args.no_contacts}
+    if args.start_variants:
+        overrides["start_variants"] = args.start_variants
+    for n in (int(x) for x in args.num_envs.split(",") if x):
+        print(json.dumps(bench(args.arena, n, args.steps, overrides)), flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,25 @@
+"""Learning: the agents (DARC and its baselines) and the dual replay pools.
+
+``make_agent(cfg.agent, obs_size, action_size)`` is the only place that looks at ``agent.algo``.
+"""
+
+from __future__ import annotations
+
+from darcjax.algo import da_ddpg, darc, ddpg, pools, td3
+from darcjax.algo.common import Agent, AgentState
+from darcjax.algo.pools import PoolState, Transition
+from darcjax.config import AgentConfig
+
+_MAKERS = {"darc": darc.make, "td3": td3.make, "ddpg": ddpg.make, "da_ddpg": da_ddpg.make}
+
+
+def make_agent(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
+    """The agent named by ``agent.algo``; see :class:`Agent` for its functions."""
+    try:
+        maker = _MAKERS[agent.algo]
+    except KeyError:
+        raise ValueError(f"agent.algo {agent.algo!r} unknown; allowed: {', '.join(_MAKERS)}") from None
+    return maker(agent, obs_size, action_size)
+
+
+__all__ = ["Agent", "AgentState", "PoolState", "Transition", "make_agent", "pools"]

@@ -1,0 +1,234 @@
+"""What the four agents share: the state pytree, the ``Agent`` record, networks, noise, soft updates, acting.
+
+Every agent keeps the same :class:`AgentState` layout (tuples of parameter pytrees, one entry per actor or
+critic), so the training loop, checkpoints and ``vmap`` over seeds never depend on the algorithm.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from darcjax.algo.networks import Actor, Critic
+from darcjax.algo.pools import Transition
+from darcjax.config import AgentConfig
+
+Params = Any  # a flax parameter pytree {"params": {...}}
+Metrics = dict[str, jax.Array]
+
+
+@struct.dataclass
+class AgentState:
+    """Learner state; every field is a tuple with one entry per network of that kind.
+
+    DARC: 2 actors, 2 critics; TD3: 1 actor, 2 critics; DDPG: 1 and 1; DA-DDPG: 2 actors, 1 critic.
+    """
+
+    actors: tuple[Params, ...]
+    critics: tuple[Params, ...]
+    target_actors: tuple[Params, ...]
+    target_critics: tuple[Params, ...]
+    actor_opt: tuple[optax.OptState, ...]
+    """One Adam state per actor (lr ``agent.actor_lr``)."""
+    critic_opt: tuple[optax.OptState, ...]
+    """One Adam state per critic (lr ``agent.critic_lr``)."""
+    step: jax.Array
+    """int32 (): updates done so far (TD3's policy delay reads it)."""
+
+
+@dataclass(frozen=True)
+class Agent:
+    """An algorithm as pure functions; see docs/design.md for the contract.
+
+    ``batch`` arguments are :class:`Transition` with leading axes ``(minibatches, batch_size)``.
+    ``noise`` is the target-smoothing noise, shape ``(minibatches, batch_size, action_size)``:
+    ``update(s, b, k) == update_with_noise(s, b, sample_noise(k, b))[:2]``; the third output of
+    ``update_with_noise`` (``trace``: targets ``y``, losses and gradients) exists for tests and debugging and
+    costs nothing under ``jit`` when dropped.
+    """
+
+    init: Callable[[jax.Array], AgentState]
+    act: Callable[[AgentState, jax.Array, jax.Array, bool], jax.Array]
+    update: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, Metrics]]
+    minibatches: int
+    sample_noise: Callable[[jax.Array, Transition], jax.Array]
+    update_with_noise: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, Metrics, dict]]
+    networks: Networks
+
+
+@dataclass(frozen=True)
+class Networks:
+    """The actor and critic modules of one agent, with shape-aware init and apply helpers."""
+
+    actor: Actor
+    critic: Critic
+    obs_size: int
+    action_size: int
+
+    @classmethod
+    def build(cls, cfg: AgentConfig, obs_size: int, action_size: int) -> Networks:
+        return cls(
+            actor=Actor(tuple(cfg.actor_hidden), action_size, cfg.activation),
+            critic=Critic(tuple(cfg.critic_hidden), cfg.activation),
+            obs_size=obs_size,
+            action_size=action_size,
+        )
+
+    def init_actor(self, key: jax.Array) -> Params:
+        return self.actor.init(key, jnp.zeros((1, self.obs_size)))
+
+    def init_critic(self, key: jax.Array) -> Params:
+        return self.critic.init(key, jnp.zeros((1, self.obs_size)), jnp.zeros((1, self.action_size)))
+
+    def pi(self, params: Params, obs: jax.Array) -> jax.Array:
+        """(..., obs_size) -> (..., action_size)."""
+        return self.actor.apply(params, obs)
+
+    def q(self, params: Params, obs: jax.Array, action: jax.Array) -> jax.Array:
+        """(..., obs_size), (..., action_size) -> (...,)."""
+        return self.critic.apply(params, obs, action)
+
+
+def optimisers(cfg: AgentConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
+    """(actor, critic) Adam optimisers; each network gets its own state of the matching one."""
+    return optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
+
+
+def init_state(nets: Networks, cfg: AgentConfig, key: jax.Array, n_actors: int, n_critics: int) -> AgentState:
+    """Fresh online networks, targets equal to them, fresh Adam states, step 0."""
+    actor_opt, critic_opt = optimisers(cfg)
+    keys = jax.random.split(key, n_actors + n_critics)
+    actors = tuple(nets.init_actor(k) for k in keys[:n_actors])
+    critics = tuple(nets.init_critic(k) for k in keys[n_actors:])
+    return AgentState(
+        actors=actors,
+        critics=critics,
+        target_actors=jax.tree.map(jnp.copy, actors),
+        target_critics=jax.tree.map(jnp.copy, critics),
+        actor_opt=tuple(actor_opt.init(p) for p in actors),
+        critic_opt=tuple(critic_opt.init(p) for p in critics),
+        step=jnp.zeros((), jnp.int32),
+    )
+
+
+def replace_at(items: tuple, i: int, value: Any) -> tuple:
+    """``items`` with entry ``i`` replaced (states hold tuples, indices are static)."""
+    return items[:i] + (value,) + items[i + 1 :]
+
+
+def minibatch(batch: Transition, i: int) -> Transition:
+    """Minibatch ``i`` of a ``(minibatches, batch_size)`` batch."""
+    return jax.tree.map(lambda x: x[i], batch)
+
+
+def soft_update(target: Params, online: Params, tau: float) -> Params:
+    """Polyak averaging: target <- tau * online + (1 - tau) * target."""
+    return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
+
+
+def smoothing_noise(key: jax.Array, shape: Sequence[int], cfg: AgentConfig) -> jax.Array:
+    """Target-policy smoothing noise clip(N(0, target_noise), -target_noise_clip, target_noise_clip)."""
+    eps = cfg.target_noise * jax.random.normal(key, tuple(shape))
+    return jnp.clip(eps, -cfg.target_noise_clip, cfg.target_noise_clip)
+
+
+def smoothed_target_action(nets: Networks, params: Params, next_obs: jax.Array, eps: jax.Array) -> jax.Array:
+    """a' = clip(pi'(s') + eps, -1, 1)."""
+    return jnp.clip(nets.pi(params, next_obs) + eps, -1.0, 1.0)
+
+
+def td_target(batch: Transition, gamma: float, value: jax.Array) -> jax.Array:
+    """y = r + gamma * (1 - terminal) * V(s'), no gradient. Truncation is not terminal: it bootstraps."""
+    y = batch.reward + gamma * (1.0 - batch.terminal.astype(value.dtype)) * value
+    return jax.lax.stop_gradient(y)
+
+
+def gradient_step(
+    opt: optax.GradientTransformation,
+    params: Params,
+    opt_state: optax.OptState,
+    loss_fn: Callable[[Params], tuple[jax.Array, Any]],
+) -> tuple[Params, optax.OptState, jax.Array, Params, Any]:
+    """One optimiser step on ``loss_fn(params) -> (loss, aux)``; returns params, opt state, loss, grads,
+    aux."""
+    (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+    updates, opt_state = opt.update(grads, opt_state, params)
+    return optax.apply_updates(params, updates), opt_state, loss, grads, aux
+
+
+def actor_loss_fn(nets: Networks, critic_params: Params, obs: jax.Array) -> Callable[[Params], tuple]:
+    """Deterministic policy gradient loss -mean(Q(s, pi(s))) as a function of the actor's params."""
+
+    def loss(actor_params: Params) -> tuple[jax.Array, None]:
+        return -jnp.mean(nets.q(critic_params, obs, nets.pi(actor_params, obs))), None
+
+    return loss
+
+
+def make_act(
+    nets: Networks, cfg: AgentConfig, judges: tuple[int, ...]
+) -> Callable[[AgentState, jax.Array, jax.Array, bool], jax.Array]:
+    """Acting rule shared by all agents.
+
+    Actor ``i`` proposes a_i = pi_i(s) and critic ``judges[i]`` scores it; the highest score wins, ties go to
+    the lower index (DARC: a_1 if Q_1(s, a_1) >= Q_2(s, a_2)). One actor: its action. ``explore`` adds
+    N(0, exploration_noise) and clips to [-1, 1]; a Python bool is resolved at trace time, a traced bool
+    works too (both branches are then computed). ``obs`` may have any leading axes: (..., obs_size).
+    """
+
+    def act(state: AgentState, obs: jax.Array, key: jax.Array, explore: bool = False) -> jax.Array:
+        actions = [nets.pi(p, obs) for p in state.actors]
+        action = actions[0]
+        if len(actions) > 1:
+            best = nets.q(state.critics[judges[0]], obs, actions[0])
+            for i in range(1, len(actions)):
+                score = nets.q(state.critics[judges[i]], obs, actions[i])
+                better = score > best
+                action = jnp.where(better[..., None], actions[i], action)
+                best = jnp.where(better, score, best)
+        if isinstance(explore, bool) and not explore:
+            return action
+        noisy = jnp.clip(action + cfg.exploration_noise * jax.random.normal(key, action.shape), -1.0, 1.0)
+        return noisy if isinstance(explore, bool) else jnp.where(explore, noisy, action)
+
+    return act
+
+
+def finish_agent(
+    nets: Networks,
+    init: Callable[[jax.Array], AgentState],
+    act: Callable,
+    update_with_noise: Callable,
+    minibatches: int,
+    sample_noise: Callable[[jax.Array, Transition], jax.Array],
+) -> Agent:
+    """Assemble an :class:`Agent`, deriving ``update`` from ``update_with_noise`` and ``sample_noise``."""
+
+    def update(state: AgentState, batch: Transition, key: jax.Array) -> tuple[AgentState, Metrics]:
+        state, metrics, _ = update_with_noise(state, batch, sample_noise(key, batch))
+        return state, metrics
+
+    return Agent(
+        init=init,
+        act=act,
+        update=update,
+        minibatches=minibatches,
+        sample_noise=sample_noise,
+        update_with_noise=update_with_noise,
+        networks=nets,
+    )
+
+
+def check_batch(batch: Transition, minibatches: int) -> None:
+    """Shape check at trace time: the batch must have leading axes (minibatches, batch_size)."""
+    if batch.reward.ndim != 2 or batch.reward.shape[0] != minibatches:
+        raise ValueError(
+            f"batch must have leading axes (minibatches={minibatches}, batch_size); "
+            f"got reward shape {batch.reward.shape}"
+        )

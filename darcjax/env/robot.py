@@ -1,0 +1,124 @@
+"""TurtleBot3 profiles and the action -> wheel command chain.
+
+The chain, applied every control step (all in float32, jit/vmap-safe):
+
+1. ``action_to_command``: policy output in [-1, 1]^2 -> (v, w); v in [0, v_max] m/s (forward only), w in
+   [-w_max, w_max] rad/s, or a fixed v when ``env.fixed_linear_velocity`` is set.
+2. ``wheel_envelope``: a differential drive with wheel speeds bounded by ``v_max / r`` can only reach
+   ``|v| + |w| L / 2 <= v_max``; commands outside are scaled down by one factor, which keeps the curvature
+   ``w / v`` (the path the policy asked for) and slows down along it.
+3. ``acceleration_limit``: each of v and w moves at most ``a * control_dt`` from the previous command.
+
+Numbers are platform.md's (ROBOTIS e-manual); the hull radius is Nav2's ``robot_radius``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import jax
+import jax.numpy as jnp
+
+from darcjax.config import EnvConfig
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """Physical constants of one TurtleBot3 model (SI units)."""
+
+    name: str
+    max_linear_velocity: float
+    """m/s; also ``wheel_radius * max wheel speed``."""
+    max_angular_velocity: float
+    """rad/s, the firmware limit."""
+    wheel_radius: float
+    wheel_separation: float
+    """L, metres between the wheels."""
+    radius: float
+    """Hull radius in metres (the physics sphere)."""
+    mass: float
+    """kg."""
+
+    @property
+    def max_wheel_speed(self) -> float:
+        """rad/s of each wheel: ``v_max / r``."""
+        return self.max_linear_velocity / self.wheel_radius
+
+    @property
+    def yaw_inertia(self) -> float:
+        """kg m^2 about the vertical axis (solid sphere of the hull radius)."""
+        return 0.4 * self.mass * self.radius**2
+
+
+PROFILES: dict[str, RobotProfile] = {
+    "burger": RobotProfile("burger", 0.22, 2.84, 0.033, 0.160, 0.10, 1.0),
+    "waffle": RobotProfile("waffle", 0.26, 1.82, 0.033, 0.287, 0.15, 1.8),
+}
+
+
+def profile(name: str) -> RobotProfile:
+    """The profile called ``name`` ('burger' or 'waffle')."""
+    if name not in PROFILES:
+        raise ValueError(f"unknown robot {name!r}; allowed: {', '.join(PROFILES)}")
+    return PROFILES[name]
+
+
+def angular_range(robot: RobotProfile, env: EnvConfig) -> float:
+    """w_max of the action mapping in rad/s: ``env.max_angular_velocity`` or the robot's own limit."""
+    return robot.max_angular_velocity if env.max_angular_velocity is None else env.max_angular_velocity
+
+
+def action_to_command(
+    action: jax.Array, v_max: float, w_max: float, fixed_v: float | None = None
+) -> jax.Array:
+    """Map a raw action (2,) in [-1, 1] (clipped first) to (v m/s in [0, v_max], w rad/s in
+    [-w_max, w_max])."""
+    a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
+    v = 0.5 * (a[0] + 1.0) * v_max if fixed_v is None else jnp.float32(fixed_v)
+    return jnp.stack([v, a[1] * w_max]).astype(jnp.float32)
+
+
+def wheel_envelope(command: jax.Array, robot: RobotProfile) -> jax.Array:
+    """Scale (v, w) (2,) into ``|v| + |w| L/2 <= r * max_wheel_speed``, keeping the curvature w / v."""
+    limit = robot.wheel_radius * robot.max_wheel_speed
+    demand = jnp.abs(command[0]) + jnp.abs(command[1]) * (0.5 * robot.wheel_separation)
+    scale = jnp.minimum(1.0, limit / jnp.maximum(demand, 1e-9))
+    return command * scale
+
+
+def acceleration_limit(
+    command: jax.Array, previous: jax.Array, linear_accel: float, angular_accel: float, dt: float
+) -> jax.Array:
+    """Clip (v, w) (2,) to within (linear_accel, angular_accel) * dt of ``previous`` (2,)."""
+    step = jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+    return jnp.clip(command, previous - step, previous + step)
+
+
+def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: EnvConfig) -> jax.Array:
+    """The whole chain: action (2,) in [-1, 1] and the previous command (2,) -> the command (v, w) (2,)."""
+    target = action_to_command(
+        action, robot.max_linear_velocity, angular_range(robot, env), env.fixed_linear_velocity
+    )
+    target = wheel_envelope(target, robot)
+    return acceleration_limit(
+        target, previous, env.linear_acceleration, env.angular_acceleration, env.control_dt
+    )
+
+
+def wheel_speeds(command: jax.Array, robot: RobotProfile) -> jax.Array:
+    """(w_left, w_right) rad/s of the wheels for (v, w): inverse of v = r (wR + wL)/2, w = r (wR - wL)/L."""
+    half = 0.5 * robot.wheel_separation * command[1]
+    return jnp.stack([command[0] - half, command[0] + half]) / robot.wheel_radius
+
+
+__all__ = [
+    "PROFILES",
+    "RobotProfile",
+    "acceleration_limit",
+    "action_to_command",
+    "angular_range",
+    "command",
+    "profile",
+    "wheel_envelope",
+    "wheel_speeds",
+]

@@ -1,0 +1,200 @@
+"""The training loop, the command line, checkpoints and faults, on tiny runs."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from darcjax import config as cfglib
+from darcjax.runlog import read_metrics
+from darcjax.train import main, run
+
+ROOT = Path(__file__).parent.parent
+TINY = [
+    "env.arena=open",
+    "env.num_envs=4",
+    "env.max_steps=40",
+    "agent.actor_hidden=[16, 16]",
+    "agent.critic_hidden=[16, 16]",
+    "agent.batch_size=16",
+    "pools.ordinary_capacity=2000",
+    "pools.excellent_capacity=500",
+    "pools.repartition_every=4",
+    "train.warmup_transitions=64",
+    "train.updates_per_iteration=1",
+    "train.chunk_iterations=5",
+    "train.total_env_steps=80",
+    "train.eval_every=40",
+    "train.eval_envs=4",
+    "train.eval_episodes=4",
+    "train.checkpoint_every=20",
+    "train.keep_checkpoints=10",
+]
+DETERMINISTIC = ("wall_s", "env_steps_per_s")
+
+
+def tiny(*extra):
+    return cfglib.load(ROOT / "configs" / "quick.yaml", TINY + list(extra))
+
+
+def _rows(run_dir):
+    return [{k: v for k, v in r.items() if k not in DETERMINISTIC} for r in read_metrics(run_dir)]
+
+
+def _same_rows(a, b):
+    assert len(a) == len(b)
+    for ra, rb in zip(a, b, strict=True):
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            np.testing.assert_allclose(ra[k], rb[k], rtol=1e-6, atol=1e-6, err_msg=k, equal_nan=True)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ref") / "run"
+    result = run(tiny(), d, progress=False, log=lambda *_: None)
+    return d, result
+
+
+@pytest.mark.parametrize("algo", ["darc", "td3", "ddpg", "da_ddpg"])
+def test_every_algorithm_runs_end_to_end(tmp_path, algo):
+    shipped = {cfglib.load(p).agent.algo for p in (ROOT / "configs").glob("*.yaml")}
+    assert algo in shipped
+    r = run(tiny(f"agent.algo={algo}"), tmp_path / "r", progress=False, log=lambda *_: None)
+    rows = read_metrics(tmp_path / "r")
+    assert len(rows) == 4  # 80 env steps / (5 iterations x 4 envs)
+    assert all(np.isfinite(row["critic_loss"]) for row in rows)
+    ev = json.loads((tmp_path / "r" / "eval.json").read_text())
+    assert ev["final"]["episodes"] == 4
+    assert set(ev["final"]) >= {"success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl"}
+    assert r.final["success_rate"] + r.final["collision_rate"] + r.final["timeout_rate"] == pytest.approx(1.0)
+    assert (tmp_path / "r" / "config.yaml").is_file()
+    assert any((tmp_path / "r" / "tb").iterdir())
+
+
+def test_every_shipped_config_builds_a_trainer():
+    from darcjax.trainer import make_trainer
+
+    for p in sorted((ROOT / "configs").glob("*.yaml")):
+        cfg = cfglib.load(p, ["pools.ordinary_capacity=100", "pools.excellent_capacity=10", "env.num_envs=2",
+                              "train.eval_envs=2"])
+        tr = make_trainer(cfg)
+        assert tr.env.observation_size == 28
+
+
+def test_resume_reproduces_the_uninterrupted_run(tmp_path, reference_run):
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    partial = run(tiny(), d, progress=False, log=lambda *_: None, stop_after_chunks=2)
+    assert partial.final == {}
+    run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
+    _same_rows(_rows(ref_dir), _rows(d))
+    a = json.loads((ref_dir / "eval.json").read_text())["final"]
+    b = json.loads((d / "eval.json").read_text())["final"]
+    assert a == b
+
+
+def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
+    ref_dir, _ = reference_run
+    run(tiny(), tmp_path / "two", seeds=2, progress=False, log=lambda *_: None)
+    run(tiny("train.seed=1"), tmp_path / "one", progress=False, log=lambda *_: None)
+    rows = _rows(tmp_path / "two")
+    _same_rows([r for r in rows if r["seed"] == 0], _rows(ref_dir))
+    _same_rows([r for r in rows if r["seed"] == 1], _rows(tmp_path / "one"))
+    assert not np.allclose([r["critic_loss"] for r in rows if r["seed"] == 0],
+                           [r["critic_loss"] for r in rows if r["seed"] == 1])
+
+
+def _cli(args, env=None, **kw):
+    return subprocess.run([sys.executable, "-m", "darcjax.train", *args], capture_output=True, text=True,
+                          env={**os.environ, **(env or {})}, cwd=kw.get("cwd"), timeout=kw.get("timeout", 600))
+
+
+def _sets(*extra):
+    return [a for s in TINY + list(extra) for a in ("--set", s)]
+
+
+def test_four_cpu_devices_give_the_per_seed_results_of_separate_runs(tmp_path, reference_run):
+    ref_dir, _ = reference_run
+    flags = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
+    p = _cli(["--config", str(ROOT / "configs/quick.yaml"), *_sets(), "--seeds", "4", "--out", str(tmp_path / "r")],
+             env=flags)
+    assert p.returncode == 0, p.stderr
+    assert "x4" in p.stdout
+    rows = _rows(tmp_path / "r")
+    _same_rows([r for r in rows if r["seed"] == 0], _rows(ref_dir))
+
+
+@pytest.mark.parametrize(
+    ("args", "pattern"),
+    [
+        (["--set", "env.num_env=3"], "env.num_env: unknown key"),
+        (["--set", "env.num_envs=many"], "env.num_envs: Input should be a valid integer"),
+        (["--config", "missing.yaml"], "config file not found: missing.yaml"),
+        (["--seeds", "0"], "--seeds must be at least 1"),
+        (["--resume", "nowhere"], "not a run folder"),
+    ],
+)
+def test_bad_input_is_one_line_status_2_and_writes_nothing(tmp_path, args, pattern):
+    p = _cli(args, cwd=tmp_path, timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and pattern in lines[0], p.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_existing_run_folder_without_resume_is_refused(tmp_path):
+    (tmp_path / "r").mkdir()
+    (tmp_path / "r" / "keep.txt").write_text("x")
+    p = _cli(["--out", str(tmp_path / "r")], timeout=120)
+    assert p.returncode == 2 and "already exists" in p.stderr
+    assert [f.name for f in (tmp_path / "r").iterdir()] == ["keep.txt"]
+
+
+def test_non_finite_stops_with_a_clear_message(tmp_path):
+    d = tmp_path / "r"
+    p = _cli(["--config", str(ROOT / "configs/quick.yaml"), *_sets("agent.critic_lr=1e30", "agent.actor_lr=1e30"),
+              "--out", str(d)])
+    assert p.returncode == 3, p.stderr
+    assert "non-finite" in p.stderr and "env step" in p.stderr
+    assert not (d / "eval.json").exists()
+
+
+def test_sigkill_then_resume_continues_from_the_last_complete_checkpoint(tmp_path, reference_run):
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    cmd = [sys.executable, "-m", "darcjax.train", "--config", str(ROOT / "configs/quick.yaml"),
+           *_sets("train.total_env_steps=4000", "train.eval_every=0", "train.checkpoint_every=20"), "--out", str(d)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 300
+    while time.time() < deadline:
+        done = [p for p in (d / "checkpoints").glob("*") if p.name.isdigit()] if (d / "checkpoints").exists() else []
+        if len(done) >= 2:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert len(done) >= 2, "no checkpoint written before the deadline"
+    p = _cli(["--resume", str(d)])
+    assert p.returncode == 0, p.stderr
+    assert "resumed" in p.stdout
+    rows = read_metrics(d)
+    steps = [r["env_steps"] for r in rows]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps)
+    assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == steps[-1]
+
+
+def test_make_train_compiles_a_whole_run():
+    from darcjax.trainer import make_train, seed_keys
+
+    cfg = tiny()
+    state, stats = jax.jit(make_train(cfg, seeds=2))(seed_keys(0, 2))
+    assert stats.critic_loss.shape == (2, 4)
+    assert np.all(np.asarray(state.env_steps) == 64 + 80)
