@@ -21,6 +21,19 @@ import jax
 import orbax.checkpoint as ocp
 
 
+def _to_saved(tree: Any) -> dict[str, Any]:
+    """Flatten a pytree to ``{path: leaf}`` without empty leaves (orbax refuses zero-size arrays, and
+    mjx.Data has several)."""
+    flat = jax.tree_util.tree_flatten_with_path(tree)[0]
+    return {jax.tree_util.keystr(p): x for p, x in flat if getattr(x, "size", 1) > 0}
+
+
+def _from_saved(saved: dict[str, Any], template: Any) -> Any:
+    paths, treedef = jax.tree_util.tree_flatten_with_path(template)
+    leaves = [saved.get(jax.tree_util.keystr(p), x) for p, x in paths]
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
 class Checkpoints:
     """The run folder's two checkpoint managers."""
 
@@ -34,15 +47,15 @@ class Checkpoints:
     def save(self, step: int, state: dict, meta: dict) -> None:
         """Save a full train state (a dict pytree with an ``agent`` entry) at ``step`` env steps."""
         args = ocp.args.Composite(
-            state=ocp.args.StandardSave(state),
-            agent=ocp.args.StandardSave(state["agent"]),
+            state=ocp.args.StandardSave(_to_saved(state)),
+            agent=ocp.args.StandardSave(_to_saved(state["agent"])),
             meta=ocp.args.JsonSave(meta),
         )
         self._last.save(step, args=args)
         self._last.wait_until_finished()
 
     def save_best(self, step: int, agent_state: Any, meta: dict) -> None:
-        args = ocp.args.Composite(agent=ocp.args.StandardSave(agent_state), meta=ocp.args.JsonSave(meta))
+        args = ocp.args.Composite(agent=ocp.args.StandardSave(_to_saved(agent_state)), meta=ocp.args.JsonSave(meta))
         self._best.save(step, args=args, force=True)
         self._best.wait_until_finished()
 
@@ -73,10 +86,10 @@ class Checkpoints:
         step = mgr.latest_step() if step is None else step
         if step is None:
             raise FileNotFoundError(f"no checkpoint in {mgr.directory}")
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, template)
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _to_saved(template))
         args = {item: ocp.args.StandardRestore(abstract), "meta": ocp.args.JsonRestore()}
         out = mgr.restore(step, args=ocp.args.Composite(**args))
-        return out[item], out["meta"]
+        return _from_saved(out[item], template), out["meta"]
 
     def close(self) -> None:
         self._last.close()

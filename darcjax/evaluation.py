@@ -58,7 +58,7 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
             collision=zeros_b,
             timeout=zeros_b,
             episode_return=zeros_f,
-            length=zeros_f,
+            length=jnp.zeros(num_envs, jnp.int32),
             path_length=zeros_f,
             shortest_path=zeros_f,
         )
@@ -81,9 +81,9 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
                 "collision": jnp.where(new, m.collision, rec["collision"]),
                 "timeout": jnp.where(new, m.timeout, rec["timeout"]),
                 "episode_return": jnp.where(new, m.episode_return, rec["episode_return"]),
-                "length": jnp.where(new, m.length, rec["length"]),
-                "path_length": jnp.where(new, m.path_length, rec["path_length"]),
-                "shortest_path": jnp.where(new, m.shortest_path, rec["shortest_path"]),
+                "length": jnp.where(new, m.episode_length, rec["length"]),
+                "path_length": jnp.where(new, m.episode_path_length, rec["path_length"]),
+                "shortest_path": jnp.where(new, m.episode_shortest_path, rec["shortest_path"]),
             }
             # After an episode ends, the environment has reset: its position belongs to the next episode.
             pos = jnp.where(rec["done"][:num_traces, None], jnp.nan, _position(state)[:num_traces])

@@ -160,7 +160,7 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
             "collisions": (fin & m.collision).sum(),
             "timeouts": (fin & m.timeout).sum(),
             "return_sum": jnp.where(fin, m.episode_return, 0.0).sum(),
-            "length_sum": jnp.where(fin, m.length, 0).sum(),
+            "length_sum": jnp.where(fin, m.episode_length, 0).sum(),
             "reward_mean": nxt.reward.mean(),
             "reward_terms": jax.tree.map(jnp.mean, nxt.reward_terms),
             "action_saturation": (jnp.abs(action) > 0.99).mean(),

@@ -59,7 +59,11 @@ def check_rows_consistent(t: Transition):
 
 
 @FEW
-@given(capacity=st.integers(1, 12), batches=st.lists(st.integers(1, 20), min_size=1, max_size=6))
+# Shapes come from small sets: every new shape is a fresh XLA compile on the 2-core CI.
+@given(
+    capacity=st.sampled_from([1, 2, 3, 7, 12]),
+    batches=st.lists(st.sampled_from([1, 2, 5, 13, 20]), min_size=1, max_size=6),
+)
 def test_ordinary_ring_keeps_last_capacity_rows_in_order(capacity, batches):
     state = pools.init(cfg(ordinary_capacity=capacity), OBS, ACT)
     next_id = 1
@@ -78,7 +82,11 @@ def test_ordinary_ring_keeps_last_capacity_rows_in_order(capacity, batches):
 @given(
     capacity=st.integers(1, 6),
     threshold=st.floats(-1, 1, width=32, allow_subnormal=False),
-    batches=st.lists(st.lists(st.floats(-2, 2, width=32, allow_subnormal=False), min_size=1, max_size=10), min_size=1, max_size=5),
+    batches=st.lists(
+        st.lists(st.floats(-2, 2, width=32, allow_subnormal=False), min_size=1, max_size=10),
+        min_size=1,
+        max_size=5,
+    ),
 )
 def test_excellent_admits_strictly_above_threshold_with_wraparound(capacity, threshold, batches):
     state = pools.init(cfg(excellent_capacity=capacity), OBS, ACT).replace(threshold=jnp.float32(threshold))
@@ -108,8 +116,8 @@ def np_threshold(rewards: np.ndarray, p: float) -> float:
 
 @FEW
 @given(
-    capacity=st.integers(1, 40),
-    n=st.integers(0, 60),
+    capacity=st.sampled_from([1, 5, 16, 40]),
+    n=st.sampled_from([0, 1, 3, 17, 40, 60]),
     p=st.sampled_from([0.0, 0.125, 0.25, 0.5, 0.75, 0.875]),  # dyadic: (1 - P) N is exact for np.quantile
     ties=st.booleans(),
     seed=st.integers(0, 2**16),
@@ -138,7 +146,7 @@ def test_threshold_is_numpy_quantile(capacity, n, p, ties, seed):
 
 
 @FEW
-@given(n=st.integers(1, 50), p=st.floats(0, 1), seed=st.integers(0, 2**16))
+@given(n=st.sampled_from([1, 2, 7, 10, 33, 50]), p=st.floats(0, 1), seed=st.integers(0, 2**16))
 def test_threshold_any_fraction(n, p, seed):
     rewards = np.random.default_rng(seed).normal(size=n).astype(np.float32)
     state = pools.init(cfg(ordinary_capacity=64, excellent_capacity=64, excellent_quantile=p), OBS, ACT)
@@ -176,7 +184,7 @@ def test_threshold_edges_and_new_admissions():
     assert sorted(pools.valid_rows(state.excellent).reward) == [6.0, 9.0]
 
 
-def marked_pools(exc_rows, ord_rows, mix, exc_capacity=64):
+def marked_pools(exc_rows, ord_rows, mix, exc_capacity=128):
     """Excellent rows carry negative ids (placed as demonstrations), ordinary rows positive ids."""
     c = cfg(ordinary_capacity=256, excellent_capacity=exc_capacity, mix_ratio=mix)
     demos = stream(-np.arange(1, exc_rows + 1), np.zeros(exc_rows)) if exc_rows else None
@@ -187,7 +195,7 @@ def marked_pools(exc_rows, ord_rows, mix, exc_capacity=64):
 
 
 def test_batch_mix_exact_per_batch_and_shuffled():
-    state = marked_pools(exc_rows=20, ord_rows=100, mix=0.7)
+    state = marked_pools(exc_rows=40, ord_rows=100, mix=0.7)
     n = 50
     batches = jax.jit(jax.vmap(lambda k: pools.sample(state, k, n)))(
         jax.random.split(jax.random.key(0), 2000)
@@ -200,11 +208,11 @@ def test_batch_mix_exact_per_batch_and_shuffled():
     # Shuffled: an excellent row is equally likely at every position of the batch (35/50 at each).
     np.testing.assert_allclose(is_exc.mean(0), 0.7, atol=0.05)
     # Uniform within each pool over exactly the valid rows.
-    exc_counts = np.bincount((-ids[is_exc]).astype(int), minlength=21)[1:]
+    exc_counts = np.bincount((-ids[is_exc]).astype(int), minlength=41)[1:]
     ord_counts = np.bincount(ids[~is_exc].astype(int), minlength=101)[1:]
     assert exc_counts.min() > 0.85 * exc_counts.mean() and exc_counts.max() < 1.15 * exc_counts.mean()
     assert ord_counts.min() > 0.75 * ord_counts.mean() and ord_counts.max() < 1.25 * ord_counts.mean()
-    assert set(np.unique(ids)) == set(range(-20, 0)) | set(range(1, 101))
+    assert set(np.unique(ids)) == set(range(-40, 0)) | set(range(1, 101))
 
 
 @pytest.mark.parametrize("mix", [0.3, 0.55, 1.0])
@@ -253,8 +261,10 @@ def test_pinned_demonstrations_survive_wraparound_and_repartition(pin):
     if pin:
         np.testing.assert_array_equal(exc_ids[:2], [-1, -2])
         check_rows_consistent(pools.valid_rows(state.excellent))
-        # The unpinned part is the top half of the ordinary pool (ids 33..42; rewards above the 6th largest).
-        np.testing.assert_array_equal(np.sort(exc_ids[2:]), [38, 39, 40, 41])
+        # Ordinary holds ids 33..42 (reward = id); P = 0.5: threshold 37, the 6th largest; 38..42 are above
+        # it and the 4 unpinned slots keep the best 4.
+        assert float(state.threshold) == 37
+        np.testing.assert_array_equal(np.sort(exc_ids[2:]), [39, 40, 41, 42])
     else:
         assert not np.any(exc_ids < 0)
 
@@ -265,7 +275,12 @@ def test_pinned_demonstrations_survive_insert_wraparound():
         threshold=jnp.float32(0)
     )
     state = pools.insert(state, stream(np.arange(1, 12)))  # 11 admitted into 2 free slots
-    np.testing.assert_array_equal(np.asarray(state.excellent.data.obs[:, 0]), [-1, -2, -3, 10, 11])
+    ids = np.asarray(state.excellent.data.obs[:, 0])
+    np.testing.assert_array_equal(ids[:3], [-1, -2, -3])
+    # The unpinned ring [3, 5) holds the last two admitted rows, oldest at the write pointer.
+    ptr = int(state.excellent.ptr)
+    assert 3 <= ptr < 5
+    np.testing.assert_array_equal([ids[ptr], ids[3 + (ptr - 3 + 1) % 2]], [10, 11])
     assert int(state.excellent.size) == 5
 
 

@@ -1,0 +1,203 @@
+"""reset / step: rewards on constructed states, arrival, collision from behind, truncation, auto-reset,
+vmap and compile-once. Test envs are small (few variants, short episodes) to keep XLA compiles cheap."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from darcjax.env import EnvState, make
+
+STOP = jnp.array([-1.0, 0.0])  # v = 0, w = 0
+FULL = jnp.array([1.0, 0.0])  # v = v_max, w = 0
+
+
+@pytest.fixture(scope="module")
+def env():
+    return make("open", lidar_noise=0.0, max_steps=5, start_variants=4, goal_candidates=16)
+
+
+@pytest.fixture(scope="module")
+def step(env):
+    return jax.jit(env.step)
+
+
+@pytest.fixture(scope="module")
+def state0(env):
+    return jax.jit(env.reset)(jax.random.key(0))
+
+
+def place(state, pose, goal, prev=(0.0, 0.0)):
+    """The state with the robot at ``pose`` (x, y, yaw), a goal, the last command, and a fresh episode."""
+    return state.replace(
+        data=state.data.replace(qpos=jnp.array(pose, jnp.float32), qvel=jnp.zeros(3)),
+        goal=jnp.array(goal, jnp.float32),
+        prev_command=jnp.array(prev, jnp.float32),
+        step=jnp.int32(0),
+    )
+
+
+def test_sizes_and_reset(env, state0):
+    assert env.observation_size == 28 and env.action_size == 2
+    assert isinstance(state0, EnvState)
+    assert state0.obs.shape == (28,) and state0.final_obs.shape == (28,)
+    v = int(state0.variant)
+    np.testing.assert_allclose(state0.data.qpos, env.bank.qpos[v])
+    # obs: ranges / 3.5, then distance and heading error to the goal, then v = w = 0
+    start, yaw, goal = np.asarray(env.bank.qpos[v, :2]), float(env.bank.qpos[v, 2]), np.asarray(state0.goal)
+    assert float(state0.obs[24]) == pytest.approx(np.linalg.norm(goal - start), rel=1e-5)
+    err = (math.atan2(goal[1] - start[1], goal[0] - start[0]) - yaw + math.pi) % (2 * math.pi) - math.pi
+    assert float(state0.obs[25]) == pytest.approx(err, abs=1e-5)
+    np.testing.assert_array_equal(state0.obs[26:], [0.0, 0.0])
+    assert 3.0 <= float(state0.obs[24]) <= 9.0  # open's goal distance range
+
+
+def test_straight_step_reward_by_hand(env, step, state0):
+    s = step(place(state0, (0.0, 0.0, 0.0), (5.0, 0.0), prev=(0.26, 0.0)), FULL)
+    # 5 substeps of 0.02 s at 0.26 m/s: 0.026 m along x
+    np.testing.assert_allclose(s.data.qpos, [0.026, 0.0, 0.0], atol=1e-6)
+    expected = {"goal": 420 * 0.026, "turn": -0.5, "clearance": 0.0, "oscillation": 0.0, "speed": 2.6}
+    for k, v in expected.items():
+        assert float(s.reward_terms[k]) == pytest.approx(v, abs=1e-3), k
+    assert float(s.reward) == pytest.approx(13.02, abs=1e-3)
+    assert float(s.final_obs[24]) == pytest.approx(5.0 - 0.026, abs=1e-5)
+    np.testing.assert_allclose(s.final_obs[26:], [0.26, 0.0], atol=1e-6)
+    assert not bool(s.terminated) and not bool(s.truncated)
+    assert float(s.metrics.running_path_length) == pytest.approx(0.026, abs=1e-6)
+
+
+def test_turning_step_reward_by_hand(env, step, state0):
+    # action (1, 1) from (0.26, 0): envelope -> (0.129708, 0.907957); accel -> w = 0 + 3.2 * 0.1 = 0.32
+    s = step(place(state0, (0.0, 0.0, 0.0), (0.0, 5.0), prev=(0.26, 0.0)), jnp.array([1.0, 1.0]))
+    np.testing.assert_allclose(s.prev_command, [0.12970816, 0.32], rtol=1e-5)
+    np.testing.assert_allclose(s.data.qpos[2], 0.032, atol=1e-6)  # yaw: 0.32 rad/s * 0.1 s
+    d_next = float(np.linalg.norm(np.array([0.0, 5.0]) - np.asarray(s.data.qpos[:2])))
+    expected = {"goal": 420 * (5.0 - d_next), "turn": -2.0, "clearance": 0.0, "oscillation": 0.0, "speed": -2.0}
+    for k, v in expected.items():
+        assert float(s.reward_terms[k]) == pytest.approx(v, abs=1e-3), k
+    # and an oscillation: w jumps from -0.32 to 0.32 (dw = 0.64 > 0.6) -> -5 * 0.64
+    s = step(place(state0, (0.0, 0.0, 0.0), (0.0, 5.0), prev=(0.1, -0.32)), jnp.array([-1.0, 1.0]))
+    assert float(s.prev_command[1]) == pytest.approx(0.0, abs=1e-6)  # accel: -0.32 + 0.32
+    s = step(place(state0, (0.0, 0.0, 0.0), (0.0, 5.0), prev=(0.1, -0.32)), jnp.array([-0.3, 0.5]))
+    dw = float(s.prev_command[1]) + 0.32
+    assert float(s.reward_terms["oscillation"]) == pytest.approx(-5 * dw if dw > 0.6 else 0.0, abs=1e-4)
+
+
+def test_goal_arrival_and_auto_reset(env, step, state0):
+    s0 = place(state0, (0.0, 0.0, 0.0), (0.52, 0.0), prev=(0.26, 0.0))
+    s = step(s0, FULL)
+    # 0.52 - 0.026 = 0.494 < 0.5: arrival, +400 instead of progress
+    assert float(s.reward_terms["goal"]) == pytest.approx(400.0)
+    assert float(s.reward) == pytest.approx(400 - 0.5 + 2.6, abs=1e-3)
+    assert bool(s.terminated) and not bool(s.truncated)
+    m = s.metrics
+    assert bool(m.finished) and bool(m.success) and not bool(m.collision) and not bool(m.timeout)
+    assert int(m.episode_length) == 1
+    assert float(m.episode_return) == pytest.approx(402.1, abs=1e-3)
+    assert float(m.episode_path_length) == pytest.approx(0.026, abs=1e-6)
+    assert float(m.episode_shortest_path) == pytest.approx(float(s0.metrics.shortest_path))
+    # final_obs is the arrival observation; obs is the new episode's start
+    assert float(s.final_obs[24]) == pytest.approx(0.494, abs=1e-5)
+    v = int(s.variant)
+    assert int(s.step) == 0
+    np.testing.assert_allclose(s.data.qpos, env.bank.qpos[v])
+    np.testing.assert_array_equal(s.data.qvel, np.zeros(3))
+    np.testing.assert_array_equal(s.prev_command, [0.0, 0.0])
+    np.testing.assert_allclose(s.obs[:24], env.bank.scan[v] / 3.5, atol=1e-6)
+    goal_idx = np.flatnonzero(np.isclose(env.bank.goals[v], s.goal).all(axis=1))
+    assert goal_idx.size
+    assert float(m.shortest_path) == pytest.approx(float(env.bank.goal_path[v, goal_idx[0]]))
+    assert float(s.obs[24]) == pytest.approx(float(np.linalg.norm(s.goal - env.bank.qpos[v, :2])), rel=1e-5)
+    assert float(m.running_return) == 0 and int(m.running_length) == 0
+    # the new episode runs: one more step moves the robot from its start
+    s2 = step(s, FULL)
+    assert int(s2.step) == 1 and not bool(s2.metrics.finished)
+    assert bool(s2.metrics.success)  # the last finished episode's outcome is kept
+    assert float(jnp.linalg.norm(s2.data.qpos[:2] - s.data.qpos[:2])) == pytest.approx(0.025, abs=1e-5)
+
+
+def test_truncation_at_step_limit(env, step, state0):
+    s = place(state0, (0.0, 0.0, 0.0), (5.0, 0.0))
+    for i in range(5):
+        s = step(s, STOP)
+        if i < 4:
+            assert not bool(s.truncated) and not bool(s.metrics.finished) and int(s.step) == i + 1
+    assert bool(s.truncated) and not bool(s.terminated)
+    m = s.metrics
+    assert bool(m.finished) and bool(m.timeout) and not bool(m.success) and not bool(m.collision)
+    assert int(m.episode_length) == 5
+    # standing still: turn -0.5, speed -2 each step
+    assert float(m.episode_return) == pytest.approx(5 * -2.5, abs=1e-4)
+    assert int(s.step) == 0
+
+
+def test_collision_from_behind(env, step, state0):
+    # back 0.15 m from the wall x = 10, facing away: no beam points at the wall
+    s = step(place(state0, (9.85, 0.0, math.pi), (0.0, 0.0)), STOP)
+    beams = np.asarray(s.final_obs[:24]) * 3.5
+    assert beams.min() > 2 * env.config.collision_distance
+    assert float(s.clearance) == pytest.approx(0.15, abs=1e-5)
+    assert bool(s.terminated) and bool(s.metrics.collision) and not bool(s.metrics.success)
+    assert float(s.reward_terms["clearance"]) == pytest.approx(-200.0)
+    # the paper's beam rule misses it
+    beam_env = make("open", lidar_noise=0.0, max_steps=5, start_variants=2, goal_candidates=4, collision_rule="beams")
+    s0 = beam_env.reset(jax.random.key(0))
+    sb = jax.jit(beam_env.step)(place(s0, (9.85, 0.0, math.pi), (0.0, 0.0)), STOP)
+    assert not bool(sb.terminated)
+    assert float(sb.reward_terms["clearance"]) == 0.0
+    # ... but sees a wall ahead: facing the wall at 0.15 m the middle beams read 0.15 / cos(pi/46)
+    sb = jax.jit(beam_env.step)(place(s0, (9.85, 0.0, 0.0), (0.0, 0.0)), STOP)
+    assert bool(sb.terminated) and bool(sb.metrics.collision)
+
+
+def test_vmap_jit_compiles_once_and_matches_single(env, step):
+    states = env.reset_batch(jax.random.key(3), 8)
+    vstep = jax.jit(jax.vmap(env.step))
+    actions = jax.random.uniform(jax.random.key(4), (8, 2), minval=-1, maxval=1)
+    out = states
+    for _ in range(3):
+        out = vstep(out, actions)
+    assert vstep._cache_size() == 1
+    assert out.obs.shape == (8, 28) and out.reward.shape == (8,)
+    one = jax.tree.map(lambda x: x[5], states)
+    single = step(one, actions[5])
+    batched = vstep(states, actions)
+    np.testing.assert_allclose(batched.data.qpos[5], single.data.qpos, atol=1e-5)
+    np.testing.assert_allclose(batched.final_obs[5], single.final_obs, atol=1e-5)
+    # different envs got different starts
+    assert len({tuple(np.round(np.asarray(g), 3)) for g in states.goal}) > 1
+
+
+def test_auto_reset_with_jitter_rescans_the_new_layout():
+    env = make(
+        "corridor_3m", lidar_noise=0.0, obstacle_jitter=0.3, max_steps=2, start_variants=8, goal_candidates=8
+    )
+    step = jax.jit(env.step)
+    s = env.reset(jax.random.key(7))
+    seen = set()
+    for _ in range(8):
+        s = step(step(s, STOP), STOP)
+        assert bool(s.truncated) and int(s.step) == 0
+        v = int(s.variant)
+        seen.add(v)
+        np.testing.assert_allclose(s.obstacles, env.bank.obstacles[v])
+        np.testing.assert_allclose(s.data.mocap_pos[:, :2], s.obstacles[:, :2], atol=1e-6)
+        # an independent scan of the new episode's data (its qpos and mocap obstacles) matches obs
+        d = mjx.kinematics(env.model, s.data)
+        fresh = np.asarray(env.scan(d, s.data.qpos))
+        np.testing.assert_allclose(np.asarray(s.obs[:24]) * 3.5, fresh, atol=1e-4)
+    assert len(seen) > 1
+    # the jittered variants really differ
+    assert np.ptp(np.asarray(env.bank.obstacles)[..., :2], axis=0).max() > 0.05
+
+
+def test_lidar_noise_on_by_default_and_fresh_each_reset():
+    env = make("open", start_variants=1, goal_candidates=2)
+    assert env.config.lidar_noise == 0.01
+    a, b = jax.vmap(env.reset)(jax.random.split(jax.random.key(0), 2)).obs[:, :24]
+    base = np.asarray(env.bank.scan[0]) / 3.5
+    assert not np.allclose(a, b)
+    assert np.abs(np.asarray(a) - base).max() < 0.06 / 3.5  # within 6 sigma of the clean scan
