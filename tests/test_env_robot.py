@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from darcjax.config import EnvConfig
-from darcjax.env import robot as R
+from darcjax.env import robot as rb
 
-WAFFLE, BURGER = R.PROFILES["waffle"], R.PROFILES["burger"]
+WAFFLE, BURGER = rb.PROFILES["waffle"], rb.PROFILES["burger"]
 
 
 def test_profiles_match_platform_numbers():
@@ -21,14 +21,22 @@ def test_profiles_match_platform_numbers():
 
 
 def test_action_mapping_forward_only():
-    cmd = R.action_to_command(jnp.array([-1.0, 0.0]), 0.26, 1.82)
+    cmd = rb.action_to_command(jnp.array([-1.0, 0.0]), 0.26, 1.82)
     np.testing.assert_allclose(cmd, [0.0, 0.0], atol=1e-7)
-    np.testing.assert_allclose(R.action_to_command(jnp.array([1.0, -1.0]), 0.26, 1.82), [0.26, -1.82], rtol=1e-6)
-    np.testing.assert_allclose(R.action_to_command(jnp.array([0.0, 0.5]), 0.26, 1.82), [0.13, 0.91], rtol=1e-6)
+    np.testing.assert_allclose(
+        rb.action_to_command(jnp.array([1.0, -1.0]), 0.26, 1.82), [0.26, -1.82], rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        rb.action_to_command(jnp.array([0.0, 0.5]), 0.26, 1.82), [0.13, 0.91], rtol=1e-6
+    )
     # out-of-range actions are clipped, not extrapolated
-    np.testing.assert_allclose(R.action_to_command(jnp.array([3.0, -7.0]), 0.26, 1.82), [0.26, -1.82], rtol=1e-6)
+    np.testing.assert_allclose(
+        rb.action_to_command(jnp.array([3.0, -7.0]), 0.26, 1.82), [0.26, -1.82], rtol=1e-6
+    )
     # fixed linear velocity ignores the first action
-    np.testing.assert_allclose(R.action_to_command(jnp.array([-1.0, 0.0]), 0.26, 1.82, 0.2), [0.2, 0.0], rtol=1e-6)
+    np.testing.assert_allclose(
+        rb.action_to_command(jnp.array([-1.0, 0.0]), 0.26, 1.82, 0.2), [0.2, 0.0], rtol=1e-6
+    )
 
 
 @pytest.mark.parametrize(
@@ -47,10 +55,10 @@ def test_action_mapping_forward_only():
     ],
 )
 def test_wheel_envelope_hand_numbers(prof, cmd, expected):
-    out = np.asarray(R.wheel_envelope(jnp.array(cmd, jnp.float32), prof))
+    out = np.asarray(rb.wheel_envelope(jnp.array(cmd, jnp.float32), prof))
     np.testing.assert_allclose(out, expected, rtol=1e-5, atol=1e-7)
     # the wheels really are within their limit, and curvature is kept
-    wl, wr = np.asarray(R.wheel_speeds(jnp.asarray(out), prof))
+    wl, wr = np.asarray(rb.wheel_speeds(jnp.asarray(out), prof))
     assert max(abs(wl), abs(wr)) <= prof.max_wheel_speed * (1 + 1e-5)
     if cmd[0]:
         assert out[1] / out[0] == pytest.approx(cmd[1] / cmd[0], rel=1e-5)
@@ -58,27 +66,27 @@ def test_wheel_envelope_hand_numbers(prof, cmd, expected):
 
 def test_acceleration_limits_hand_numbers():
     # dv <= 2.5 * 0.1 = 0.25 m/s, dw <= 3.2 * 0.1 = 0.32 rad/s per step
-    out = R.acceleration_limit(jnp.array([0.26, 1.0]), jnp.array([0.0, 0.0]), 2.5, 3.2, 0.1)
+    out = rb.acceleration_limit(jnp.array([0.26, 1.0]), jnp.array([0.0, 0.0]), 2.5, 3.2, 0.1)
     np.testing.assert_allclose(out, [0.25, 0.32], rtol=1e-6)
-    out = R.acceleration_limit(jnp.array([0.0, -1.0]), jnp.array([0.26, 1.0]), 2.5, 3.2, 0.1)
+    out = rb.acceleration_limit(jnp.array([0.0, -1.0]), jnp.array([0.26, 1.0]), 2.5, 3.2, 0.1)
     np.testing.assert_allclose(out, [0.01, 0.68], rtol=1e-5)
-    out = R.acceleration_limit(jnp.array([0.1, 0.1]), jnp.array([0.12, 0.0]), 2.5, 3.2, 0.1)
+    out = rb.acceleration_limit(jnp.array([0.1, 0.1]), jnp.array([0.12, 0.0]), 2.5, 3.2, 0.1)
     np.testing.assert_allclose(out, [0.1, 0.1], rtol=1e-6)
 
 
 def test_full_chain_waffle_and_burger():
     env = EnvConfig()
     # waffle from rest, full forward + full left: envelope (0.1297, 0.9080) then accel (0.1297, 0.32)
-    out = R.command(jnp.array([1.0, 1.0]), jnp.zeros(2), WAFFLE, env)
+    out = rb.command(jnp.array([1.0, 1.0]), jnp.zeros(2), WAFFLE, env)
     np.testing.assert_allclose(out, [0.12970816, 0.32], rtol=1e-5)
     # burger moving at (0.22, 0) asked to spin right: envelope (0, -2.75), accel (0.22 - 0.25 -> 0, -0.32)
-    out = R.command(jnp.array([-1.0, -1.0]), jnp.array([0.22, 0.0]), BURGER, env)
+    out = rb.command(jnp.array([-1.0, -1.0]), jnp.array([0.22, 0.0]), BURGER, env)
     np.testing.assert_allclose(out, [0.0, -0.32], atol=1e-6)
     # the angular range override: w_max = 0.6
     narrow = EnvConfig(max_angular_velocity=0.6, angular_acceleration=100.0)
-    out = R.command(jnp.array([0.0, 1.0]), jnp.array([0.13, 0.0]), WAFFLE, narrow)
+    out = rb.command(jnp.array([0.0, 1.0]), jnp.array([0.13, 0.0]), WAFFLE, narrow)
     np.testing.assert_allclose(out, [0.13, 0.6], rtol=1e-5)
     # fixed linear velocity
     fixed = EnvConfig(fixed_linear_velocity=0.2)
-    out = R.command(jnp.array([-1.0, 0.0]), jnp.array([0.2, 0.0]), WAFFLE, fixed)
+    out = rb.command(jnp.array([-1.0, 0.0]), jnp.array([0.2, 0.0]), WAFFLE, fixed)
     np.testing.assert_allclose(out, [0.2, 0.0], rtol=1e-6)

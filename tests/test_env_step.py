@@ -75,7 +75,13 @@ def test_turning_step_reward_by_hand(env, step, state0):
     np.testing.assert_allclose(s.prev_command, [0.12970816, 0.32], rtol=1e-5)
     np.testing.assert_allclose(s.data.qpos[2], 0.032, atol=1e-6)  # yaw: 0.32 rad/s * 0.1 s
     d_next = float(np.linalg.norm(np.array([0.0, 5.0]) - np.asarray(s.data.qpos[:2])))
-    expected = {"goal": 420 * (5.0 - d_next), "turn": -2.0, "clearance": 0.0, "oscillation": 0.0, "speed": -2.0}
+    expected = {
+        "goal": 420 * (5.0 - d_next),
+        "turn": -2.0,
+        "clearance": 0.0,
+        "oscillation": 0.0,
+        "speed": -2.0,
+    }
     for k, v in expected.items():
         assert float(s.reward_terms[k]) == pytest.approx(v, abs=1e-3), k
     # and an oscillation: w jumps from -0.32 to 0.32 (dw = 0.64 > 0.6) -> -5 * 0.64
@@ -143,7 +149,9 @@ def test_collision_from_behind(env, step, state0):
     assert bool(s.terminated) and bool(s.metrics.collision) and not bool(s.metrics.success)
     assert float(s.reward_terms["clearance"]) == pytest.approx(-200.0)
     # the paper's beam rule misses it
-    beam_env = make("open", lidar_noise=0.0, max_steps=5, start_variants=2, goal_candidates=4, collision_rule="beams")
+    beam_env = make(
+        "open", lidar_noise=0.0, max_steps=5, start_variants=2, goal_candidates=4, collision_rule="beams"
+    )
     s0 = beam_env.reset(jax.random.key(0))
     sb = jax.jit(beam_env.step)(place(s0, (9.85, 0.0, math.pi), (0.0, 0.0)), STOP)
     assert not bool(sb.terminated)
@@ -154,7 +162,8 @@ def test_collision_from_behind(env, step, state0):
 
 
 def test_vmap_jit_compiles_once_and_matches_single(env, step):
-    states = env.reset_batch(jax.random.key(3), 8)
+    # states from a jitted reset (eagerly computed arrays are placed differently and key a second entry)
+    states = jax.jit(env.reset_batch, static_argnums=1)(jax.random.key(3), 8)
     vstep = jax.jit(jax.vmap(env.step))
     actions = jax.random.uniform(jax.random.key(4), (8, 2), minval=-1, maxval=1)
     out = states
@@ -176,6 +185,7 @@ def test_auto_reset_with_jitter_rescans_the_new_layout():
         "corridor_3m", lidar_noise=0.0, obstacle_jitter=0.3, max_steps=2, start_variants=8, goal_candidates=8
     )
     step = jax.jit(env.step)
+    fresh_scan = jax.jit(lambda d: env.scan(mjx.kinematics(env.model, d), d.qpos))
     s = env.reset(jax.random.key(7))
     seen = set()
     for _ in range(8):
@@ -186,8 +196,7 @@ def test_auto_reset_with_jitter_rescans_the_new_layout():
         np.testing.assert_allclose(s.obstacles, env.bank.obstacles[v])
         np.testing.assert_allclose(s.data.mocap_pos[:, :2], s.obstacles[:, :2], atol=1e-6)
         # an independent scan of the new episode's data (its qpos and mocap obstacles) matches obs
-        d = mjx.kinematics(env.model, s.data)
-        fresh = np.asarray(env.scan(d, s.data.qpos))
+        fresh = np.asarray(fresh_scan(s.data))
         np.testing.assert_allclose(np.asarray(s.obs[:24]) * 3.5, fresh, atol=1e-4)
     assert len(seen) > 1
     # the jittered variants really differ
@@ -201,3 +210,29 @@ def test_lidar_noise_on_by_default_and_fresh_each_reset():
     base = np.asarray(env.bank.scan[0]) / 3.5
     assert not np.allclose(a, b)
     assert np.abs(np.asarray(a) - base).max() < 0.06 / 3.5  # within 6 sigma of the clean scan
+
+
+@pytest.mark.parametrize("contacts", [True, False])
+def test_contacts_toggle(contacts):
+    # collision_distance below the hull radius, so the hull touches the wall before the episode ends
+    env = make(
+        "open",
+        lidar_noise=0.0,
+        collision_distance=0.01,
+        start_variants=1,
+        goal_candidates=2,
+        contacts=contacts,
+    )
+    step = jax.jit(env.step)
+    s = place(env.reset(jax.random.key(0)), (9.6, 0.0, 0.0), (-5.0, 0.0), prev=(0.26, 0.0))
+    for _ in range(25):  # 0.65 m of commanded travel toward the wall x = 10
+        s = step(s, FULL)
+        if bool(s.terminated):
+            break
+    if contacts:
+        # the 0.15 m hull stops at the wall (a few mm of soft-contact penetration at most)
+        assert not bool(s.terminated)
+        assert 10.0 - 0.15 - 0.01 < float(s.data.qpos[0]) < 10.0 - 0.15 + 0.01
+    else:
+        assert bool(s.terminated) and bool(s.metrics.collision)
+        assert float(s.clearance) < 0.01

@@ -104,11 +104,14 @@ def check_memory(cfg: PoolsConfig, obs_size: int, action_size: int, copies: int 
 def describe(cfg: PoolsConfig, obs_size: int, action_size: int, copies: int = 1) -> str:
     """One line on the pools' size and memory for the trainer to print at start."""
     one = pool_bytes(cfg, obs_size, action_size)
+    # repartition sorts the ordinary rewards (key + index) and gathers up to the excellent capacity of rows.
+    rebuilt = min(cfg.excellent_capacity, cfg.ordinary_capacity) * row_bytes(obs_size, action_size)
+    repartition_scratch = cfg.ordinary_capacity * 8 + rebuilt
     return (
         f"pools: ordinary {cfg.ordinary_capacity:,} + excellent {cfg.excellent_capacity:,} rows x "
         f"{row_bytes(obs_size, action_size)} B = {one / 1e9:.3f} GB"
         + (f" x {copies} copies = {copies * one / 1e9:.3f} GB" if copies != 1 else "")
-        + f" (limit {cfg.max_memory_gb} GB); repartition scratch ~{cfg.ordinary_capacity * 8 / 1e9:.3f} GB"
+        + f" (limit {cfg.max_memory_gb} GB); repartition scratch ~{repartition_scratch / 1e9:.3f} GB"
         f"; M={cfg.mix_ratio} P={cfg.excellent_quantile} K={cfg.repartition_every}"
     )
 
@@ -204,7 +207,7 @@ def _write(ring: Ring, rows: Transition, mask: jax.Array, start: int) -> Ring:
     """
     capacity = _capacity(ring)
     room = capacity - start
-    if room == 0:
+    if room == 0 or mask.shape[0] == 0:
         return ring
     pos = jnp.cumsum(mask.astype(jnp.int32)) - 1
     count = pos[-1] + 1

@@ -1,8 +1,11 @@
 """MJCF text for one arena and one robot.
 
-- Static walls are boxes on the world body; movable obstacles (jittered corridors, the ``random`` arena's
-  slots) are mocap bodies, so each environment moves them through ``data.mocap_pos`` / ``mocap_quat``
-  without touching the model. Discs are vertical capsules: mjx.ray skips cylinders.
+- The four enclosing walls are inward-facing infinite planes (sphere-plane contacts and plane rays are
+  the cheapest MJX has; a point inside the rectangle is as far from a plane as from the wall box);
+  interior static walls are boxes on the world body; movable obstacles (jittered corridors, the
+  ``random`` arena's slots) are mocap bodies, so each environment moves them through
+  ``data.mocap_pos`` / ``mocap_quat`` without touching the model. Discs are vertical capsules:
+  mjx.ray skips cylinders.
 - The robot is a sphere hull on a planar base (slide x, slide y, hinge yaw), zero gravity, no floor.
   Three velocity actuators track world-frame (vx, vy, w) targets. With the Euler integrator and
   ``kv = M / h`` (M the joint's mass or inertia, h the physics timestep) one physics step reaches the
@@ -42,7 +45,19 @@ def _geom(ob: Obstacle, height: float, pos: str = "0 0") -> str:
     )
 
 
+def _boundary_planes(bounds: tuple[float, float, float, float]) -> str:
+    x0, x1, y0, y1 = bounds
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    planes = ((x0, cy, "1 0 0"), (x1, cy, "-1 0 0"), (cx, y0, "0 1 0"), (cx, y1, "0 -1 0"))
+    return "\n    ".join(
+        f'<geom name="bound{i}" type="plane" pos="{x:.9g} {y:.9g} 0" zaxis="{n}" size="0 0 1" '
+        f'material="obstacle" group="{OBSTACLE_GROUP}"/>'
+        for i, (x, y, n) in enumerate(planes)
+    )
+
+
 def build(
+    bounds: tuple[float, float, float, float],
     static: tuple[Box, ...],
     movable: tuple[Obstacle, ...],
     robot: RobotProfile,
@@ -50,8 +65,9 @@ def build(
     contacts: bool,
     height: float = 0.5,
 ) -> str:
-    """MJCF for ``static`` boxes (world body), ``movable`` obstacles (one mocap body each, at their
-    current pose), and the robot at the origin. ``timestep`` is the physics step in seconds."""
+    """MJCF for the enclosing ``bounds`` (xmin, xmax, ymin, ymax) as planes, interior ``static`` boxes
+    (world body), ``movable`` obstacles (one mocap body each, at their current pose), and the robot at the
+    origin. ``timestep`` is the physics step in seconds."""
     walls = "\n    ".join(
         f'<geom name="wall{i}" type="box" pos="{b.x:.9g} {b.y:.9g} {height}" '
         f'size="{b.hx:.9g} {b.hy:.9g} {height}" quat="{_quat_z(b.yaw)}" material="obstacle" '
@@ -79,6 +95,7 @@ def build(
     <geom contype="0" conaffinity="1" condim="1" solref="{max(4 * timestep, 0.02):.9g} 1"/>
   </default>
   <worldbody>
+    {_boundary_planes(bounds)}
     {walls}
     {mocap}
     <body name="{ROBOT_BODY}" pos="0 0 {r:.9g}">

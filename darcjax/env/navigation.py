@@ -531,7 +531,7 @@ def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
         for ob, p in zip(slots, arrays["obstacles"][0], strict=True)
     )
     xml = mjcf.build(
-        base.static_boxes(), first, prof, cfg.control_dt / cfg.substeps, cfg.contacts, base.height
+        base.bounds, tuple(base.walls), first, prof, cfg.control_dt / cfg.substeps, cfg.contacts, base.height
     )
     mj_model = mujoco.MjModel.from_xml_string(xml)
     mj_data = mujoco.MjData(mj_model)
