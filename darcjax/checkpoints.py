@@ -55,7 +55,9 @@ class Checkpoints:
         self._last.wait_until_finished()
 
     def save_best(self, step: int, agent_state: Any, meta: dict) -> None:
-        args = ocp.args.Composite(agent=ocp.args.StandardSave(_to_saved(agent_state)), meta=ocp.args.JsonSave(meta))
+        args = ocp.args.Composite(
+            agent=ocp.args.StandardSave(_to_saved(agent_state)), meta=ocp.args.JsonSave(meta)
+        )
         self._best.save(step, args=args, force=True)
         self._best.wait_until_finished()
 

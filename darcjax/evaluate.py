@@ -101,8 +101,10 @@ def main(argv: list[str] | None = None) -> int:
         summary, out, cfg = evaluate_run(run_dir, a.arena, a.episodes, a.checkpoint)
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
-    print(f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {a.checkpoint} at "
-          f"{summary['env_steps']} env steps")
+    print(
+        f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {a.checkpoint} at "
+        f"{summary['env_steps']} env steps"
+    )
     print(format_table(summary))
     if a.json:
         Path(a.json).write_text(json.dumps(summary, indent=1))

@@ -24,7 +24,8 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, config as cfglib
+from darcjax import __version__
+from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import Config, ConfigError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
@@ -32,7 +33,7 @@ from darcjax.runlog import RunLog
 from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys, stats_to_rows
 
 
-class NonFinite(RuntimeError):
+class NonFiniteError(RuntimeError):
     """Training produced a non-finite loss or parameter."""
 
 
@@ -133,7 +134,9 @@ def run(
     if not resume:
         run_dir.mkdir(parents=True, exist_ok=False)
         cfglib.dump(config, run_dir / "config.yaml")
-        (run_dir / "run.json").write_text(json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1))
+        (run_dir / "run.json").write_text(
+            json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1)
+        )
 
     demos = None
     if config.pools.demonstrations:
@@ -165,7 +168,9 @@ def run(
             raise FileNotFoundError(f"{run_dir} has no complete checkpoint to resume from")
         meta = ckpt.meta(step)
         tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
-        state = state.replace(agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"])
+        state = state.replace(
+            agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]
+        )
         if meta["pools_included"]:
             state = state.replace(pools=tree["pools"])
         else:
@@ -191,8 +196,13 @@ def run(
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=total_chunks * tr.steps_per_chunk, initial=chunk_index * tr.steps_per_chunk,
-                   unit="step", unit_scale=True, dynamic_ncols=True)
+        bar = tqdm(
+            total=total_chunks * tr.steps_per_chunk,
+            initial=chunk_index * tr.steps_per_chunk,
+            unit="step",
+            unit_scale=True,
+            dynamic_ncols=True,
+        )
     rows_out: list[dict] = []
     train_start = time.perf_counter()
     last_eval = chunk_index * tr.steps_per_chunk
@@ -212,7 +222,9 @@ def run(
 
     def evaluate_now(step_no: int) -> dict:
         nonlocal best_success
-        out = evaluate_agent(tr, fns.evaluate, state.agent, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes)
+        out = evaluate_agent(
+            tr, fns.evaluate, state.agent, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
+        )
         summary = summarize(out)
         summary["per_seed"] = summarize_per_seed(out)
         if summary["success_rate"] > best_success:
@@ -228,10 +240,14 @@ def run(
             new_state, stats = chunk(state, chunk_index * tc.chunk_iterations)
             ok_agent, ok_stats = fns.check(new_state, stats)
             if not bool(ok_agent) or not all(bool(v) for v in jax.tree.leaves(ok_stats)):
-                bad = [k for k, v in zip(_stat_names(stats), jax.tree.leaves(ok_stats), strict=True) if not bool(v)]
+                bad = [
+                    k
+                    for k, v in zip(_stat_names(stats), jax.tree.leaves(ok_stats), strict=True)
+                    if not bool(v)
+                ]
                 what = ", ".join(bad) if bad else "agent parameters"
                 last = ckpt.latest()
-                raise NonFinite(
+                raise NonFiniteError(
                     f"non-finite {what} in the chunk ending at env step "
                     f"{warm_steps + (chunk_index + 1) * tr.steps_per_chunk}; training stopped; last good "
                     f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}"
@@ -254,7 +270,11 @@ def run(
                     r.update({f"eval_{k}": v for k, v in s.items() if k != "episodes"})
             runlog.write(rows)
             rows_out.extend(rows)
-            if tc.checkpoint_every and trained - last_ckpt >= tc.checkpoint_every and chunk_index < total_chunks:
+            if (
+                tc.checkpoint_every
+                and trained - last_ckpt >= tc.checkpoint_every
+                and chunk_index < total_chunks
+            ):
                 last_ckpt = trained
                 save(env_steps)
             if bar is not None:
@@ -285,7 +305,9 @@ def run(
     save(env_steps)
     best_step = ckpt.best()
     best = ckpt.meta(best_step, best=True) if best_step is not None else None
-    (run_dir / "eval.json").write_text(json.dumps({"final": {"env_steps": env_steps, **final}, "best": best}, indent=1))
+    (run_dir / "eval.json").write_text(
+        json.dumps({"final": {"env_steps": env_steps, **final}, "best": best}, indent=1)
+    )
     log(
         f"done: {env_steps} env steps, train {train_s:.1f} s + compile {compile_s:.1f} s; final greedy success "
         f"{final['success_rate']:.3f} on {final['episodes']} episodes; best {best_success:.3f}"
@@ -310,14 +332,18 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     """Validate the command line completely before anything touches the disk."""
     p = _Parser(prog="python -m darcjax.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", help="YAML config file (default: the shipped quick.yaml)")
-    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override a field")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override a field"
+    )
     p.add_argument("--seeds", type=int, default=None, help="independent seeds trained in one program")
     p.add_argument("--out", help="new run folder (default runs/<config>-<time>)")
     p.add_argument("--resume", help="continue the run in this folder from its last checkpoint")
     a = p.parse_args(argv)
     if a.resume:
         if a.config or a.set or a.out or a.seeds:
-            p.error("--resume takes the run's own config and seeds; do not combine it with --config/--set/--out/--seeds")
+            p.error(
+                "--resume takes the run's own config and seeds; do not combine it with --config/--set/--out/--seeds"
+            )
         run_dir = Path(a.resume)
         if not (run_dir / "config.yaml").is_file():
             p.error(f"--resume {run_dir}: not a run folder (no config.yaml)")
@@ -339,7 +365,9 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
         p.error(f"--seeds must be at least 1 (got {seeds})")
     run_dir = Path(a.out) if a.out else Path("runs") / f"{path.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     if run_dir.exists():
-        p.error(f"run folder {run_dir} already exists; pass --resume {run_dir} to continue it or choose another --out")
+        p.error(
+            f"run folder {run_dir} already exists; pass --resume {run_dir} to continue it or choose another --out"
+        )
     if cfg.pools.demonstrations and not Path(cfg.pools.demonstrations).is_file():
         p.error(f"pools.demonstrations: file not found: {cfg.pools.demonstrations}")
     return cfg, run_dir, seeds, False
@@ -354,11 +382,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
         return 2
-    print(f"darcjax {__version__} | jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()} | "
-          f"run {run_dir} | {cfg.env.arena} | {cfg.agent.algo} | {seeds} seed(s)")
+    print(
+        f"darcjax {__version__} | jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()} | "
+        f"run {run_dir} | {cfg.env.arena} | {cfg.agent.algo} | {seeds} seed(s)"
+    )
     try:
         result = run(cfg, run_dir, seeds=seeds, resume=resume)
-    except NonFinite as e:
+    except NonFiniteError as e:
         print(f"python -m darcjax.train: {e}", file=sys.stderr)
         return 3
     return 130 if result.interrupted else 0

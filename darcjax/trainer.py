@@ -151,7 +151,9 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
             agent_state, metrics = learn(state, k_learn)
             state = state.replace(agent=agent_state)
         else:
-            metrics = {k: jnp.float32(0) for k in ("critic_loss", "actor_loss", "q_value", "critic_disagreement")}
+            metrics = {
+                k: jnp.float32(0) for k in ("critic_loss", "actor_loss", "q_value", "critic_disagreement")
+            }
         m = nxt.metrics
         fin = m.finished
         out = {
@@ -236,7 +238,9 @@ def seed_keys(seed: int, seeds: int) -> jax.Array:
 
 def finite(tree: Any) -> jax.Array:
     """True where every float leaf of ``tree`` is finite (one bool)."""
-    leaves = [jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    leaves = [
+        jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)
+    ]
     return jnp.all(jnp.stack(leaves)) if leaves else jnp.bool_(True)
 
 

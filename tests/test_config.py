@@ -11,8 +11,18 @@ CONFIGS = sorted(Path(__file__).parent.parent.joinpath("configs").glob("*.yaml")
 
 def test_shipped_configs_all_load():
     names = {p.stem for p in CONFIGS}
-    for required in ("quick", "corridor_3m", "corridor_2m", "maze", "ddpg", "td3", "da_ddpg", "darc",
-                     "peemef_darc", "paper_literal"):
+    for required in (
+        "quick",
+        "corridor_3m",
+        "corridor_2m",
+        "maze",
+        "ddpg",
+        "td3",
+        "da_ddpg",
+        "darc",
+        "peemef_darc",
+        "paper_literal",
+    ):
         assert required in names
     for p in CONFIGS:
         cfglib.load(p)
@@ -59,8 +69,10 @@ def test_override_syntax_errors():
 
 
 def test_overrides_parse_yaml_values():
-    c = cfglib.load(cfglib.builtin_config_path("quick"), ["env.num_envs=8", "agent.actor_hidden=[16, 16]",
-                                                          "env.max_angular_velocity=null"])
+    c = cfglib.load(
+        cfglib.builtin_config_path("quick"),
+        ["env.num_envs=8", "agent.actor_hidden=[16, 16]", "env.max_angular_velocity=null"],
+    )
     assert c.env.num_envs == 8
     assert c.agent.actor_hidden == (16, 16)
     assert c.env.max_angular_velocity is None

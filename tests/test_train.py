@@ -14,7 +14,7 @@ import pytest
 
 from darcjax import config as cfglib
 from darcjax.runlog import read_metrics
-from darcjax.train import main, run
+from darcjax.train import run
 
 ROOT = Path(__file__).parent.parent
 TINY = [
@@ -83,8 +83,15 @@ def test_every_shipped_config_builds_a_trainer():
     from darcjax.trainer import make_trainer
 
     for p in sorted((ROOT / "configs").glob("*.yaml")):
-        cfg = cfglib.load(p, ["pools.ordinary_capacity=100", "pools.excellent_capacity=10", "env.num_envs=2",
-                              "train.eval_envs=2"])
+        cfg = cfglib.load(
+            p,
+            [
+                "pools.ordinary_capacity=100",
+                "pools.excellent_capacity=10",
+                "env.num_envs=2",
+                "train.eval_envs=2",
+            ],
+        )
         tr = make_trainer(cfg)
         assert tr.env.observation_size == 28
 
@@ -108,13 +115,20 @@ def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
     rows = _rows(tmp_path / "two")
     _same_rows([r for r in rows if r["seed"] == 0], _rows(ref_dir))
     _same_rows([r for r in rows if r["seed"] == 1], _rows(tmp_path / "one"))
-    assert not np.allclose([r["critic_loss"] for r in rows if r["seed"] == 0],
-                           [r["critic_loss"] for r in rows if r["seed"] == 1])
+    assert not np.allclose(
+        [r["critic_loss"] for r in rows if r["seed"] == 0], [r["critic_loss"] for r in rows if r["seed"] == 1]
+    )
 
 
 def _cli(args, env=None, **kw):
-    return subprocess.run([sys.executable, "-m", "darcjax.train", *args], capture_output=True, text=True,
-                          env={**os.environ, **(env or {})}, cwd=kw.get("cwd"), timeout=kw.get("timeout", 600))
+    return subprocess.run(
+        [sys.executable, "-m", "darcjax.train", *args],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **(env or {})},
+        cwd=kw.get("cwd"),
+        timeout=kw.get("timeout", 600),
+    )
 
 
 def _sets(*extra):
@@ -124,8 +138,18 @@ def _sets(*extra):
 def test_four_cpu_devices_give_the_per_seed_results_of_separate_runs(tmp_path, reference_run):
     ref_dir, _ = reference_run
     flags = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
-    p = _cli(["--config", str(ROOT / "configs/quick.yaml"), *_sets(), "--seeds", "4", "--out", str(tmp_path / "r")],
-             env=flags)
+    p = _cli(
+        [
+            "--config",
+            str(ROOT / "configs/quick.yaml"),
+            *_sets(),
+            "--seeds",
+            "4",
+            "--out",
+            str(tmp_path / "r"),
+        ],
+        env=flags,
+    )
     assert p.returncode == 0, p.stderr
     assert "x4" in p.stdout
     rows = _rows(tmp_path / "r")
@@ -160,8 +184,15 @@ def test_existing_run_folder_without_resume_is_refused(tmp_path):
 
 def test_non_finite_stops_with_a_clear_message(tmp_path):
     d = tmp_path / "r"
-    p = _cli(["--config", str(ROOT / "configs/quick.yaml"), *_sets("agent.critic_lr=1e30", "agent.actor_lr=1e30"),
-              "--out", str(d)])
+    p = _cli(
+        [
+            "--config",
+            str(ROOT / "configs/quick.yaml"),
+            *_sets("agent.critic_lr=1e30", "agent.actor_lr=1e30"),
+            "--out",
+            str(d),
+        ]
+    )
     assert p.returncode == 3, p.stderr
     assert "non-finite" in p.stderr and "env step" in p.stderr
     assert not (d / "eval.json").exists()
@@ -170,12 +201,24 @@ def test_non_finite_stops_with_a_clear_message(tmp_path):
 def test_sigkill_then_resume_continues_from_the_last_complete_checkpoint(tmp_path, reference_run):
     ref_dir, _ = reference_run
     d = tmp_path / "r"
-    cmd = [sys.executable, "-m", "darcjax.train", "--config", str(ROOT / "configs/quick.yaml"),
-           *_sets("train.total_env_steps=4000", "train.eval_every=0", "train.checkpoint_every=20"), "--out", str(d)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "darcjax.train",
+        "--config",
+        str(ROOT / "configs/quick.yaml"),
+        *_sets("train.total_env_steps=4000", "train.eval_every=0", "train.checkpoint_every=20"),
+        "--out",
+        str(d),
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300
     while time.time() < deadline:
-        done = [p for p in (d / "checkpoints").glob("*") if p.name.isdigit()] if (d / "checkpoints").exists() else []
+        done = (
+            [p for p in (d / "checkpoints").glob("*") if p.name.isdigit()]
+            if (d / "checkpoints").exists()
+            else []
+        )
         if len(done) >= 2:
             break
         time.sleep(0.05)
