@@ -80,10 +80,13 @@ def main() -> None:
     p.add_argument("--steps", type=int, default=100, help="env steps per timed rollout")
     p.add_argument("--no-contacts", action="store_true", help="env.contacts=False")
     p.add_argument("--start-variants", type=int, default=None)
+    p.add_argument("--substeps", type=int, default=None, help="env.substeps (default: the config's)")
     args = p.parse_args()
     overrides: dict = {"contacts": not args.no_contacts}
     if args.start_variants:
         overrides["start_variants"] = args.start_variants
+    if args.substeps:
+        overrides["substeps"] = args.substeps
     for n in (int(x) for x in args.num_envs.split(",") if x):
         print(json.dumps(bench(args.arena, n, args.steps, overrides)), flush=True)
 

@@ -181,7 +181,11 @@ class PoolsConfig(_Section):
     repartition_every: PositiveInt = 100
     """K: iterations between re-partitions of the pools."""
     demonstrations: str | None = None
-    """Path of a recorded demonstration file loaded into the excellent pool at init."""
+    """Path of a recorded demonstration file loaded into a pool at init (see ``demonstrations_into``);
+    a relative path not found from the working directory is looked up under the shipped ``darcjax/configs/``."""
+    demonstrations_into: Literal["excellent", "ordinary"] = "excellent"
+    """Pool the demonstrations seed: ``excellent`` (PEEMEF-DARC: batches draw them through the M mix) or
+    ``ordinary`` (DARC + PEE: they seed the uniform replay; with mix_ratio 0 the excellent pool is never read)."""
     pin_demonstrations: bool = True
     max_memory_gb: Positive = 16.0
     """Refuse pools that would take more than this much memory."""

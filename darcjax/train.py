@@ -33,6 +33,9 @@ from darcjax.runlog import RunLog
 from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys, stats_to_rows
 
 
+EVAL_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "mean_return")
+
+
 class NonFiniteError(RuntimeError):
     """Training produced a non-finite loss or parameter."""
 
@@ -263,11 +266,15 @@ def run(
             sps = (done_this_call * tr.steps_per_chunk * seeds) / max(time.perf_counter() - train_start, 1e-9)
             for i, r in enumerate(rows):
                 r.update(env_steps=env_steps, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
+            evaluated = None
             if tc.eval_every and trained - last_eval >= tc.eval_every and chunk_index < total_chunks:
                 last_eval = trained
                 last_eval_summary = evaluate_now(env_steps)
-                for r, s in zip(rows, last_eval_summary["per_seed"], strict=True):
-                    r.update({f"eval_{k}": v for k, v in s.items() if k != "episodes"})
+                evaluated = last_eval_summary["per_seed"]
+            for i, r in enumerate(rows):  # every row has the eval columns, NaN between evaluations
+                r.update(
+                    {f"eval_{k}": (evaluated[i][k] if evaluated else float("nan")) for k in EVAL_COLUMNS}
+                )
             runlog.write(rows)
             rows_out.extend(rows)
             if (
