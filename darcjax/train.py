@@ -267,7 +267,7 @@ def run(
             for i, r in enumerate(rows):
                 r.update(env_steps=env_steps, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
             evaluated = None
-            if tc.eval_every and trained - last_eval >= tc.eval_every and chunk_index < total_chunks:
+            if chunk_index == total_chunks or (tc.eval_every and trained - last_eval >= tc.eval_every):
                 last_eval = trained
                 last_eval_summary = evaluate_now(env_steps)
                 evaluated = last_eval_summary["per_seed"]
@@ -308,7 +308,8 @@ def run(
         runlog.close()
         return RunResult(run_dir, {}, None, rows_out, compile_s, train_s, interrupted)
 
-    final = evaluate_now(env_steps)
+    # The last chunk always evaluates; a resumed run that was already complete evaluates here.
+    final = last_eval_summary if last_eval_summary is not None else evaluate_now(env_steps)
     save(env_steps)
     best_step = ckpt.best()
     best = ckpt.meta(best_step, best=True) if best_step is not None else None
