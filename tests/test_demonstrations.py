@@ -34,7 +34,9 @@ def saved(demos, tmp_path_factory):
 def test_layout_of_the_recording(demos):
     assert len(demos) == N
     np.testing.assert_array_equal(demos.episode, np.repeat([0, 1, 2], [STEPS, STEPS, N - 2 * STEPS]))
-    np.testing.assert_array_equal(demos.step, np.concatenate([np.arange(STEPS)] * 2 + [np.arange(N - 2 * STEPS)]))
+    np.testing.assert_array_equal(
+        demos.step, np.concatenate([np.arange(STEPS)] * 2 + [np.arange(N - 2 * STEPS)])
+    )
     # 40 steps cannot reach goals 3-9 m away: each whole episode ends in a truncation, never a terminal
     t = demos.transitions
     assert t.truncated[demos.step == STEPS - 1].all() and t.truncated.sum() == 2 and not t.terminal.any()
@@ -144,8 +146,20 @@ def test_cli_records_the_same_file_as_the_api(demos, tmp_path, capsys):
     cfg_file = tmp_path / "c.yaml"
     cfg_file.write_text(f"base: {quick}\nenv:\n  num_envs: 4\n  lidar_noise: 0.01\n")
     rc = collect_cli.main(
-        ["--config", str(cfg_file), "--transitions", str(N), "--out", str(out), "--seed", str(SEED),
-         "--max-episode-steps", str(STEPS), "--num-envs", str(N_ENVS)]
+        [
+            "--config",
+            str(cfg_file),
+            "--transitions",
+            str(N),
+            "--out",
+            str(out),
+            "--seed",
+            str(SEED),
+            "--max-episode-steps",
+            str(STEPS),
+            "--num-envs",
+            str(N_ENVS),
+        ]
     )
     assert rc == 0
     text = capsys.readouterr().out
@@ -170,8 +184,11 @@ def test_cli_records_the_same_file_as_the_api(demos, tmp_path, capsys):
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(args, says, tmp_path, capsys):
-    base = {"--config": str(cfglib.builtin_config_path("quick")), "--transitions": "10",
-            "--out": str(tmp_path / "d.npz")}
+    base = {
+        "--config": str(cfglib.builtin_config_path("quick")),
+        "--transitions": "10",
+        "--out": str(tmp_path / "d.npz"),
+    }
     for flag, value in zip(args[::2], args[1::2], strict=False):
         base[flag] = value
     argv = [x for kv in base.items() for x in kv] + [a for a in args if a.startswith("--") and a not in base]
@@ -187,8 +204,9 @@ def test_cli_refuses_to_overwrite(tmp_path, capsys):
     out = tmp_path / "d.npz"
     out.write_bytes(b"old")
     with pytest.raises(SystemExit) as e:
-        collect_cli.parse_args(["--config", str(cfglib.builtin_config_path("quick")), "--transitions", "5",
-                                "--out", str(out)])
+        collect_cli.parse_args(
+            ["--config", str(cfglib.builtin_config_path("quick")), "--transitions", "5", "--out", str(out)]
+        )
     assert e.value.code == 2 and "already exists" in capsys.readouterr().err
     assert out.read_bytes() == b"old"
 
