@@ -32,7 +32,6 @@ from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
 from darcjax.runlog import RunLog
 from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys, stats_to_rows
 
-
 EVAL_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "mean_return")
 
 
@@ -143,9 +142,7 @@ def run(
 
     demos = None
     if config.pools.demonstrations:
-        from darcjax.demonstrations import load_for_config
-
-        demos = load_for_config(config.pools.demonstrations, config)
+        demos = demonstrations.load_for_config(config.pools.demonstrations, config)
     tr = make_trainer(config, demos)
     fns = _compile(tr, seeds)
     from darcjax.algo import pools as poolslib
@@ -376,7 +373,7 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
         p.error(
             f"run folder {run_dir} already exists; pass --resume {run_dir} to continue it or choose another --out"
         )
-    if cfg.pools.demonstrations and not Path(cfg.pools.demonstrations).is_file():
+    if cfg.pools.demonstrations and not demonstrations.resolve(cfg.pools.demonstrations).is_file():
         p.error(f"pools.demonstrations: file not found: {cfg.pools.demonstrations}")
     return cfg, run_dir, seeds, False
 

@@ -362,3 +362,30 @@ def test_bad_demonstrations_rejected():
     bad = stream(range(1, 3)).replace(obs=np.zeros((2, OBS + 1), np.float32))
     with pytest.raises(ValueError, match=r"transitions.obs has shape \(2, 4\)"):
         pools.init(cfg(), OBS, ACT, demonstrations=bad)
+
+
+def test_demonstrations_into_the_ordinary_pool_are_pinned_there():
+    from darcjax.config import PoolsConfig
+
+    cfg = PoolsConfig(
+        ordinary_capacity=8, excellent_capacity=4, demonstrations_into="ordinary", mix_ratio=0.0
+    )
+    demos = _rows_for_into_test(3, start=100.0)
+    p = pools.init(cfg, 3, 2, demos)
+    assert (int(p.ordinary.size), p.pinned_ordinary, int(p.excellent.size)) == (3, 3, 0)
+    for k in range(4):  # 20 more rows through a ring with 5 free slots
+        p = pools.insert(p, _rows_for_into_test(5, start=float(5 * k)))
+    np.testing.assert_array_equal(np.asarray(p.ordinary.data.reward[:3]), [100.0, 101.0, 102.0])
+    assert sorted(np.asarray(p.ordinary.data.reward[3:]).tolist()) == [15.0, 16.0, 17.0, 18.0, 19.0]
+
+
+def _rows_for_into_test(n, start):
+    r = start + np.arange(n, dtype=np.float32)
+    return pools.Transition(
+        obs=np.zeros((n, 3), np.float32),
+        action=np.zeros((n, 2), np.float32),
+        reward=r,
+        next_obs=np.zeros((n, 3), np.float32),
+        terminal=np.zeros(n, bool),
+        truncated=np.zeros(n, bool),
+    )

@@ -17,8 +17,9 @@ Conventions (tests check each):
   NumPy's ``quantile(rewards, 1 - P, method="inverted_cdf")`` (for 0 <= P < 1, up to the rounding of
   (1 - P) * N). Admission is strict (reward > threshold), so at most k rows, i.e. at most a fraction P,
   count as excellent; rewards tied at the threshold are left out.
-- Demonstrations go to the excellent pool; with ``pin_demonstrations`` they occupy the prefix
-  ``[0, n_demo)`` that neither wrap-around nor ``repartition`` ever touches. Unpinned, they are ordinary
+- Demonstrations go to the excellent pool (or, with ``demonstrations_into: ordinary``, to the ordinary
+  pool); with ``pin_demonstrations`` they occupy the prefix ``[0, n_demo)`` of that pool that neither
+  wrap-around nor ``repartition`` ever touches. Unpinned, they are ordinary
   excellent rows: overwritten by wrap-around and dropped by the next ``repartition``.
 - Memory: ``pool_bytes`` counts the two buffers; 1 GB = 1e9 bytes.
 """
@@ -72,6 +73,8 @@ class PoolState:
     """float32 (): admission threshold; +inf until the first ``repartition``."""
     pinned: int = struct.field(pytree_node=False, default=0)
     """Rows ``[0, pinned)`` of the excellent pool are pinned demonstrations."""
+    pinned_ordinary: int = struct.field(pytree_node=False, default=0)
+    """Rows ``[0, pinned_ordinary)`` of the ordinary pool are pinned demonstrations."""
     mix_ratio: float = struct.field(pytree_node=False, default=0.0)
     excellent_quantile: float = struct.field(pytree_node=False, default=0.0)
 
@@ -155,40 +158,45 @@ def _as_rows(t: Transition, obs_size: int, action_size: int) -> Transition:
     return rows
 
 
+def _seeded(
+    capacity: int, obs_size: int, action_size: int, demos: Transition | None, pin: bool, name: str
+) -> Ring:
+    """A ring of ``capacity`` rows whose first rows are ``demos`` (None: empty)."""
+    data = _empty(capacity, obs_size, action_size)
+    n = 0 if demos is None else int(demos.reward.shape[0])
+    if n > capacity or (pin and n == capacity and n > 0):
+        raise ConfigError(
+            f"{n} demonstrations do not fit pools.{name}_capacity {capacity}"
+            + (" with room left for collected experience (pinned)" if pin else "")
+        )
+    if n:
+        data = jax.tree.map(lambda buf, x: buf.at[:n].set(x), data, demos)
+    return Ring(data=data, ptr=jnp.asarray(n % capacity, jnp.int32), size=jnp.asarray(n, jnp.int32))
+
+
 def init(
     cfg: PoolsConfig, obs_size: int, action_size: int, demonstrations: Transition | None = None
 ) -> PoolState:
-    """Empty pools (threshold +inf), with ``demonstrations`` (leading axis n, NumPy or JAX) in the
-    excellent pool.
+    """Empty pools (threshold +inf), with ``demonstrations`` (leading axis n, NumPy or JAX) in the pool that
+    ``cfg.demonstrations_into`` names.
 
     Checks memory before allocating anything. With ``cfg.pin_demonstrations`` the demonstrations are pinned.
     """
     check_memory(cfg, obs_size, action_size)
-    excellent = _empty(cfg.excellent_capacity, obs_size, action_size)
-    n = 0
-    if demonstrations is not None:
-        demos = _as_rows(demonstrations, obs_size, action_size)
-        n = int(demos.reward.shape[0])
-        if n > cfg.excellent_capacity or (cfg.pin_demonstrations and n == cfg.excellent_capacity and n > 0):
-            raise ConfigError(
-                f"{n} demonstrations do not fit pools.excellent_capacity {cfg.excellent_capacity}"
-                + (" with room left for collected experience (pinned)" if cfg.pin_demonstrations else "")
-            )
-        excellent = jax.tree.map(lambda buf, x: buf.at[:n].set(x), excellent, demos)
-    pinned = n if cfg.pin_demonstrations else 0
+    demos = None if demonstrations is None else _as_rows(demonstrations, obs_size, action_size)
+    n = 0 if demos is None else int(demos.reward.shape[0])
+    into_excellent = cfg.demonstrations_into == "excellent"
+    pin = cfg.pin_demonstrations
     return PoolState(
-        ordinary=Ring(
-            data=_empty(cfg.ordinary_capacity, obs_size, action_size),
-            ptr=jnp.zeros((), jnp.int32),
-            size=jnp.zeros((), jnp.int32),
+        ordinary=_seeded(
+            cfg.ordinary_capacity, obs_size, action_size, None if into_excellent else demos, pin, "ordinary"
         ),
-        excellent=Ring(
-            data=excellent,
-            ptr=jnp.asarray(n % cfg.excellent_capacity, jnp.int32),
-            size=jnp.asarray(n, jnp.int32),
+        excellent=_seeded(
+            cfg.excellent_capacity, obs_size, action_size, demos if into_excellent else None, pin, "excellent"
         ),
         threshold=jnp.asarray(jnp.inf, jnp.float32),
-        pinned=pinned,
+        pinned=n if (pin and into_excellent) else 0,
+        pinned_ordinary=n if (pin and not into_excellent) else 0,
         mix_ratio=float(cfg.mix_ratio),
         excellent_quantile=float(cfg.excellent_quantile),
     )
@@ -229,7 +237,7 @@ def insert(state: PoolState, transitions: Transition) -> PoolState:
     """
     n = transitions.reward.shape[0]
     rows = _as_rows(transitions, state.ordinary.data.obs.shape[1], state.ordinary.data.action.shape[1])
-    ordinary = _write(state.ordinary, rows, jnp.ones((n,), bool), 0)
+    ordinary = _write(state.ordinary, rows, jnp.ones((n,), bool), state.pinned_ordinary)
     excellent = _write(state.excellent, rows, rows.reward > state.threshold, state.pinned)
     return state.replace(ordinary=ordinary, excellent=excellent)
 

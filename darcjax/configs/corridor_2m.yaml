@@ -1,4 +1,4 @@
-# PEEMEF-DARC on the 2 m corridor (the paper's Env-2).
+# DARC with the excellent-experience mix on the 2 m corridor (the paper's Env-2).
 base: corridor_3m.yaml
 env:
   arena: corridor_2m

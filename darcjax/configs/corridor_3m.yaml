@@ -1,4 +1,5 @@
-# PEEMEF-DARC on the 3 m corridor (the paper's Env-1), sized for one GPU.
+# DARC with the excellent-experience mix (M = 0.7, P = 0.1) on the 3 m corridor (the paper's Env-1), sized
+# for one GPU. peemef_darc.yaml adds the planner's demonstrations (the full method).
 # Departures from the paper's literal constants, each recorded in docs/results.md:
 #   env.max_angular_velocity 0.6 rad/s (the -100 turn-rate cliff starts at 0.6; a saturated actor
 #   otherwise pays it every step) and agent.tau 0.005. The literal setting is paper_literal.yaml.
