@@ -24,7 +24,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__
+from darcjax import __version__, demonstrations
 from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import Config, ConfigError
