@@ -3,7 +3,7 @@
     python benchmarks/planner_quality.py --arena corridor_3m corridor_2m maze random --episodes 1000
 
 One JSON line per arena: arena, episodes, success_rate, collision_rate, timeout_rate, mean_path_length_m
-(successful episodes), mean_shortest_path_m (the grid shortest path of the same successful episodes),
+(successful episodes), mean_shortest_path_m (the grid shortest path to the goal disc of the same episodes),
 path_ratio (their ratio), max_steps, wall_s, device, versions. The env is the training setting of
 ``--config`` (default: the shipped corridor_3m.yaml, angular range 0.6 rad/s) with its arena replaced; tasks
 are the env's own start/goal bank draws. ``--max-steps`` overrides env.max_steps (the maze's longest grid

@@ -43,8 +43,10 @@ class EnvConfig(_Section):
     num_envs: PositiveInt = 64
     control_dt: Positive = 0.1
     """Seconds per environment step (the policy's control period)."""
-    substeps: PositiveInt = 5
-    """Physics steps per control step; the MJX timestep is control_dt / substeps."""
+    substeps: PositiveInt = 1
+    """Physics steps per control step; the MJX timestep is control_dt / substeps. One is enough for the
+    planar base: its velocity servo reaches the command within one Euler step, so a substep only refines
+    the heading within the 0.1 s period (under 1 mm of lateral drift per step at 0.26 m/s and 0.6 rad/s)."""
     max_steps: PositiveInt = 1000
     """Episode length limit in steps; reaching it truncates (bootstrap), it is not terminal."""
     lidar_beams: PositiveInt = 24
@@ -65,8 +67,10 @@ class EnvConfig(_Section):
     """If set, the linear action is ignored and the robot drives at this speed (m/s)."""
     linear_acceleration: Positive = 2.5
     angular_acceleration: Positive = 3.2
-    contacts: bool = True
-    """Robot-obstacle contacts in the physics (the episode ends at d_n before contact in any case)."""
+    contacts: bool | None = None
+    """Robot-obstacle contacts in the physics. None (default) turns them on only for the ``beams`` collision
+    rule: under the ``clearance`` rule an episode ends at d_n, before the hull (the robot's radius, smaller
+    than d_n) can touch anything, so contacts would cost time and never act."""
     obstacle_jitter: NonNegative = 0.0
     """Per-episode uniform displacement (metres) of each movable obstacle of the corridors."""
     random_layouts: PositiveInt = 1024

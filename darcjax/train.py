@@ -113,8 +113,12 @@ def evaluate_agent(
 
 
 def _eval_key(seed: int, env_steps: int, seeds: int) -> jax.Array:
-    base = jax.random.fold_in(jax.random.PRNGKey(seed), 0x5EED)
-    return jax.vmap(lambda i: jax.random.fold_in(jax.random.fold_in(base, env_steps), i))(np.arange(seeds))
+    """(seeds, 2) evaluation keys: seed ``seed + i`` evaluates on the tasks a one-seed run of that seed would."""
+
+    def one(s: jax.Array) -> jax.Array:
+        return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(s), 0x5EED), env_steps)
+
+    return jax.vmap(one)(seed + np.arange(seeds))
 
 
 def run(

@@ -56,7 +56,8 @@ class EpisodeMetrics:
     running_length: jax.Array
     running_path_length: jax.Array
     shortest_path: jax.Array
-    """Grid shortest-path length start -> goal of the current episode (m)."""
+    """Shortest path of the current episode to the goal disc (m): the grid path start -> goal centre less
+    ``env.goal_radius``."""
     finished: jax.Array
     success: jax.Array
     collision: jax.Array
@@ -366,9 +367,10 @@ class NavEnv:
         ranges = lidar.add_noise(b.scan[v], kn, c.lidar_noise, c.lidar_min_range, c.lidar_max_range)
         goal = b.goals[v, g]
         obs = self.observe(ranges, b.qpos[v], goal, jnp.zeros(2, jnp.float32))
-        return _Start(
-            v, b.qpos[v], b.obstacles[v], b.mocap_pos[v], b.mocap_quat[v], goal, b.goal_path[v, g], obs
-        )
+        # An episode succeeds on entering the goal disc, so its shortest path (for SPL) ends at the disc:
+        # the grid path to the goal's centre less the arrival radius.
+        shortest = jnp.maximum(b.goal_path[v, g] - c.goal_radius, 0.0)
+        return _Start(v, b.qpos[v], b.obstacles[v], b.mocap_pos[v], b.mocap_quat[v], goal, shortest, obs)
 
     @staticmethod
     def _place(data: mjx.Data, s: _Start, done: jax.Array) -> mjx.Data:
@@ -504,7 +506,10 @@ def _validated(
     cfg = config_lib.from_dict(
         {"env": fields, "reward": (reward_cfg or RewardConfig()).model_dump()}, source="for darcjax.env.make"
     )
-    return cfg.env, cfg.reward
+    env_cfg = cfg.env
+    if env_cfg.contacts is None:  # auto: contacts only where a collision can go unseen (the beams rule)
+        env_cfg = env_cfg.model_copy(update={"contacts": env_cfg.collision_rule == "beams"})
+    return env_cfg, cfg.reward
 
 
 def make(

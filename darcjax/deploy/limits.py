@@ -1,0 +1,59 @@
+"""The simulator's command limits after the action mapping, as a stateful helper for a real control loop.
+
+darcjax.env.robot applies, every control step: the wheel envelope (|v| + |w| L / 2 <= r * max wheel speed;
+outside it v and w shrink by one factor, keeping the curvature), then the acceleration limit (each of v and w
+moves at most a * control_dt from the previous command). The policy was trained on commands that went through
+both, so a deployment that wants the simulator's dynamics passes each mapped command through
+:class:`CommandLimiter`, once per control period of ``limits.control_dt`` s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from darcjax.deploy.spec import LimitsSpec
+
+
+def wheel_envelope(command: ArrayLike, limits: LimitsSpec) -> np.ndarray:
+    """(v, w) (2,) scaled into the wheel-speed envelope; float32 like the simulator."""
+    c = np.asarray(command, np.float32)
+    limit = np.float32(limits.wheel_radius * limits.max_wheel_speed)
+    demand = np.abs(c[0]) + np.abs(c[1]) * np.float32(0.5 * limits.wheel_separation)
+    scale = np.minimum(np.float32(1.0), limit / np.maximum(demand, np.float32(1e-9)))
+    return (c * scale).astype(np.float32)
+
+
+def acceleration_limit(command: ArrayLike, previous: ArrayLike, limits: LimitsSpec) -> np.ndarray:
+    """(v, w) (2,) clipped to within the acceleration limits times control_dt of ``previous`` (2,)."""
+    step = np.array(
+        [limits.linear_acceleration * limits.control_dt, limits.angular_acceleration * limits.control_dt],
+        np.float32,
+    )
+    prev = np.asarray(previous, np.float32)
+    return np.clip(np.asarray(command, np.float32), prev - step, prev + step).astype(np.float32)
+
+
+class CommandLimiter:
+    """Applies the wheel envelope and the acceleration limit like the simulator, remembering the last command.
+
+    ``limiter(command)`` takes the mapped (v m/s, w rad/s) and returns the limited one, which becomes the
+    previous command of the next call. Start (and :meth:`reset` at each new goal) from rest, as the simulator
+    starts each episode from (0, 0).
+    """
+
+    def __init__(self, limits: LimitsSpec, previous: ArrayLike = (0.0, 0.0)) -> None:
+        self.limits = limits
+        self.previous = np.asarray(previous, np.float32).copy()
+
+    def reset(self, previous: ArrayLike = (0.0, 0.0)) -> None:
+        self.previous = np.asarray(previous, np.float32).copy()
+
+    def __call__(self, command: ArrayLike) -> np.ndarray:
+        """(2,) float32 (v m/s, w rad/s) to send."""
+        out = acceleration_limit(wheel_envelope(command, self.limits), self.previous, self.limits)
+        self.previous = out
+        return out.copy()
+
+
+__all__ = ["CommandLimiter", "acceleration_limit", "wheel_envelope"]
