@@ -128,3 +128,57 @@ def draw_state(ax: Axes, env: Any, state: Any) -> Axes:
     ax.plot(g[0], g[1], marker="*", color="tab:green", ms=10)
     ax.add_patch(Circle((g[0], g[1]), env.config.goal_radius, fill=False, ec="tab:green"))
     return ax
+
+
+_OUTCOME_COLORS = {"success": "tab:blue", "collision": "tab:red", "timeout": "tab:orange"}
+
+
+def plot_trajectories(env: Any, outcomes: Any, path: str | None = None, ax: Axes | None = None) -> Any:
+    """Draw the traced episodes of one seed's evaluation ``outcomes`` (:class:`darcjax.evaluation.Outcomes`,
+    no seed axis) over ``env``'s arena, coloured by outcome; save to ``path`` if given. Returns the figure."""
+    from matplotlib.figure import Figure
+
+    fig = ax.figure if ax is not None else Figure(figsize=(10, 5))
+    ax = ax if ax is not None else fig.add_subplot()
+    draw_arena(ax, env)
+    traj, goals = np.asarray(outcomes.trajectory), np.asarray(outcomes.goal)
+    for i in range(traj.shape[1]):
+        xy = traj[:, i][~np.isnan(traj[:, i, 0])]
+        kind = "success" if outcomes.success[i] else "collision" if outcomes.collision[i] else "timeout"
+        draw_trajectory(ax, xy, goals[i], env.config.goal_radius, color=_OUTCOME_COLORS[kind])
+    for kind, color in _OUTCOME_COLORS.items():
+        ax.plot([], [], color=color, label=kind)
+    ax.legend(loc="upper right", fontsize=8)
+    if path:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
+def plot_curves(
+    rows: list[dict],
+    keys: tuple[str, ...] = ("episode_return", "q_value", "eval_success_rate"),
+    path: str | None = None,
+) -> Any:
+    """Learning curves from ``metrics.csv`` rows (:func:`darcjax.runlog.read_metrics`): one panel per key over
+    env steps, one line per seed (NaN points, such as evaluation columns between evaluations, are skipped)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(4 * len(keys), 3.2))
+    seeds = sorted({int(r.get("seed", 0)) for r in rows})
+    for j, key in enumerate(keys):
+        ax = fig.add_subplot(1, len(keys), j + 1)
+        for s in seeds:
+            pts = [
+                (r["env_steps"], r[key]) for r in rows if int(r.get("seed", 0)) == s and not np.isnan(r[key])
+            ]
+            if pts:
+                x, y = zip(*pts, strict=True)
+                ax.plot(x, y, marker="." if len(pts) < 30 else None, label=f"seed {s}")
+        ax.set_xlabel("env steps")
+        ax.set_title(key)
+        if len(seeds) > 1:
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    if path:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig

@@ -57,10 +57,10 @@ def _same_rows(a, b):
 
 
 def _same_first_chunk(a, b):
-    """Seed i of a wider program equals the one-seed run through the first chunk (warm-up and the first
-    updates) to float32 precision. Later chunks are not compared: XLA sums batched matrix products in another
-    order than unbatched ones, and the last-bit differences eventually flip a discrete event (a turn-rate
-    band, a collision) and the runs part. The same program is bitwise reproducible (the resume test)."""
+    """Seed i of a program partitioned over devices equals the one-device run through the first chunk
+    (warm-up and the first updates) to float32 precision. Later chunks are not compared: partitioned XLA
+    programs may sum in another order, and last-bit differences eventually flip a discrete event (a turn-rate
+    band, a collision) and the runs part. One program is bitwise reproducible (the resume test)."""
     assert len(a) == len(b)
     _same_rows(a[:1], b[:1])
 
@@ -122,8 +122,8 @@ def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
     run(tiny(), tmp_path / "two", seeds=2, progress=False, log=lambda *_: None)
     run(tiny("train.seed=1"), tmp_path / "one", progress=False, log=lambda *_: None)
     rows = _rows(tmp_path / "two")
-    _same_first_chunk([r for r in rows if r["seed"] == 0], _rows(ref_dir))
-    _same_first_chunk([r for r in rows if r["seed"] == 1], _rows(tmp_path / "one"))
+    _same_rows([r for r in rows if r["seed"] == 0], _rows(ref_dir))
+    _same_rows([r for r in rows if r["seed"] == 1], _rows(tmp_path / "one"))
     assert not np.allclose(
         [r["critic_loss"] for r in rows if r["seed"] == 0], [r["critic_loss"] for r in rows if r["seed"] == 1]
     )
