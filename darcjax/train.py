@@ -286,8 +286,8 @@ def run(
                 last_ckpt = trained
                 save(env_steps)
             if bar is not None:
-                sr = np.nanmean([r["success_rate"] for r in rows])
-                post = {"steps/s": f"{sps:,.0f}", "success": f"{sr:.2f}"}
+                rates = [r["success_rate"] for r in rows if not np.isnan(r["success_rate"])]
+                post = {"steps/s": f"{sps:,.0f}", "success": f"{np.mean(rates):.2f}" if rates else "-"}
                 if last_eval_summary:
                     post["eval"] = f"{last_eval_summary['success_rate']:.2f}"
                 bar.set_postfix(post, refresh=False)
