@@ -49,19 +49,8 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
     def rollout(agent_state: Any, key: jax.Array) -> Outcomes:
         key, reset_key = jax.random.split(key)
         state = reset(jax.random.split(reset_key, num_envs))
-        zeros_f = jnp.zeros(num_envs)
-        zeros_b = jnp.zeros(num_envs, bool)
         traj = jnp.full((max_steps + 1, num_traces, 2), jnp.nan).at[0].set(_position(state)[:num_traces])
-        record = dict(
-            done=zeros_b,
-            success=zeros_b,
-            collision=zeros_b,
-            timeout=zeros_b,
-            episode_return=zeros_f,
-            length=jnp.zeros(num_envs, jnp.int32),
-            path_length=zeros_f,
-            shortest_path=zeros_f,
-        )
+        record = empty_record(num_envs)
         goal = state.goal[:num_traces]
 
         def cond(carry: tuple) -> jax.Array:
@@ -73,18 +62,7 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
             key, act_key = jax.random.split(key)
             action = agent.act(agent_state, state.obs, act_key, False)
             state = step(state, action)
-            m = state.metrics
-            new = m.finished & ~rec["done"]
-            rec = {
-                "done": rec["done"] | m.finished,
-                "success": jnp.where(new, m.success, rec["success"]),
-                "collision": jnp.where(new, m.collision, rec["collision"]),
-                "timeout": jnp.where(new, m.timeout, rec["timeout"]),
-                "episode_return": jnp.where(new, m.episode_return, rec["episode_return"]),
-                "length": jnp.where(new, m.episode_length, rec["length"]),
-                "path_length": jnp.where(new, m.episode_path_length, rec["path_length"]),
-                "shortest_path": jnp.where(new, m.episode_shortest_path, rec["shortest_path"]),
-            }
+            rec, _ = update_record(rec, state.metrics)
             # After an episode ends, the environment has reset: its position belongs to the next episode.
             pos = jnp.where(rec["done"][:num_traces, None], jnp.nan, _position(state)[:num_traces])
             traj = traj.at[t + 1].set(pos)
@@ -95,6 +73,39 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
         return Outcomes(**rec, trajectory=traj, goal=goal)
 
     return rollout
+
+
+def empty_record(num_envs: int) -> dict[str, jax.Array]:
+    """Per-env outcome slots (num_envs,) for rollouts that keep each env's first finished episode."""
+    zeros_f, zeros_b = jnp.zeros(num_envs), jnp.zeros(num_envs, bool)
+    return {
+        "done": zeros_b,
+        "success": zeros_b,
+        "collision": zeros_b,
+        "timeout": zeros_b,
+        "episode_return": zeros_f,
+        "length": jnp.zeros(num_envs, jnp.int32),
+        "path_length": zeros_f,
+        "shortest_path": zeros_f,
+    }
+
+
+def update_record(rec: dict[str, jax.Array], m: Any) -> tuple[dict[str, jax.Array], jax.Array]:
+    """Fill the slots of envs whose first episode ended this step from their ``EpisodeMetrics`` ``m``;
+    returns the record and that mask (num_envs,)."""
+    new = m.finished & ~rec["done"]
+    pick = lambda x, old: jnp.where(new, x, old)  # noqa: E731
+    out = {
+        "done": rec["done"] | m.finished,
+        "success": pick(m.success, rec["success"]),
+        "collision": pick(m.collision, rec["collision"]),
+        "timeout": pick(m.timeout, rec["timeout"]),
+        "episode_return": pick(m.episode_return, rec["episode_return"]),
+        "length": pick(m.episode_length, rec["length"]),
+        "path_length": pick(m.episode_path_length, rec["path_length"]),
+        "shortest_path": pick(m.episode_shortest_path, rec["shortest_path"]),
+    }
+    return out, new
 
 
 def _position(state: Any) -> jax.Array:

@@ -46,7 +46,7 @@ from flax import struct
 from darcjax.algo.pools import Transition
 from darcjax.env import robot as robot_lib
 from darcjax.env.layouts import Box, box_sdf, disc_sdf
-from darcjax.evaluation import Outcomes
+from darcjax.evaluation import Outcomes, empty_record, update_record
 
 _SQRT2 = math.sqrt(2.0)
 # 8 neighbours (drow, dcol) for the descent.
@@ -455,17 +455,7 @@ def make_planner_rollout(
     def rollout(reset_keys: jax.Array) -> tuple[Outcomes, Recording | None]:
         state = jax.vmap(env.reset)(reset_keys)
         ps = begin(state)
-        zeros_f, zeros_b = jnp.zeros(num_envs), jnp.zeros(num_envs, bool)
-        rec = dict(
-            done=zeros_b,
-            success=zeros_b,
-            collision=zeros_b,
-            timeout=zeros_b,
-            episode_return=zeros_f,
-            length=jnp.zeros(num_envs, jnp.int32),
-            path_length=zeros_f,
-            shortest_path=zeros_f,
-        )
+        rec = empty_record(num_envs)
         traj = jnp.full((max_steps + 1, num_traces, 2), jnp.nan).at[0].set(state.data.qpos[:num_traces, :2])
         buf = None
         if record:
@@ -491,19 +481,8 @@ def make_planner_rollout(
             t, state, ps, r, traj, buf = carry
             action, ps = act(ps, state)
             nxt = step(state, action)
-            m = nxt.metrics
             live = ~r["done"]
-            new = m.finished & live
-            r = {
-                "done": r["done"] | m.finished,
-                "success": jnp.where(new, m.success, r["success"]),
-                "collision": jnp.where(new, m.collision, r["collision"]),
-                "timeout": jnp.where(new, m.timeout, r["timeout"]),
-                "episode_return": jnp.where(new, m.episode_return, r["episode_return"]),
-                "length": jnp.where(new, m.episode_length, r["length"]),
-                "path_length": jnp.where(new, m.episode_path_length, r["path_length"]),
-                "shortest_path": jnp.where(new, m.episode_shortest_path, r["shortest_path"]),
-            }
+            r, _ = update_record(r, nxt.metrics)
             pos = jnp.where(r["done"][:num_traces, None], jnp.nan, nxt.data.qpos[:num_traces, :2])
             traj = traj.at[t + 1].set(pos)
             if buf is not None:
