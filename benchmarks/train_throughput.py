@@ -16,15 +16,15 @@ import jax
 import mujoco
 
 from darcjax import config as cfglib
-from darcjax.train import _compile, _shard_seeds
+from darcjax.train import compiled, shard_seeds
 from darcjax.trainer import make_trainer, seed_keys
 
 
 def measure(cfg: cfglib.Config, seeds: int, chunks: int) -> dict:
     tr = make_trainer(cfg)
-    fns = _compile(tr, seeds)
+    fns = compiled(tr)
     t0 = time.perf_counter()
-    state = _shard_seeds(fns.warmup(fns.init(seed_keys(0, seeds))), seeds)
+    state = shard_seeds(fns.warmup(fns.init(seed_keys(0, seeds))), seeds)
     chunk = fns.chunk.lower(state, 0).compile()
     state, _ = chunk(state, 0)
     jax.block_until_ready(state)

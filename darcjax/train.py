@@ -52,6 +52,8 @@ class RunResult:
 
 @dataclass
 class _Compiled:
+    """Jitted, seed-vmapped trainer pieces (see :func:`compiled`)."""
+
     init: Any
     warmup: Any
     chunk: Any
@@ -59,7 +61,10 @@ class _Compiled:
     check: Any
 
 
-def _compile(tr: Trainer, seeds: int) -> _Compiled:
+def compiled(tr: Trainer) -> _Compiled:
+    """The trainer's pieces vmapped over a leading seed axis and jitted (``chunk`` takes the unbatched start
+    iteration), plus ``check(state, stats)``: finiteness of the agent and of each chunk statistic."""
+
     def check(state: Any, stats: Any) -> Any:
         return finite(state.agent), jax.tree.map(lambda x: jax.numpy.isfinite(x).all(), stats)
 
@@ -72,7 +77,7 @@ def _compile(tr: Trainer, seeds: int) -> _Compiled:
     )
 
 
-def _shard_seeds(tree: Any, seeds: int) -> Any:
+def shard_seeds(tree: Any, seeds: int) -> Any:
     """Spread the leading seed axis over all local devices when it divides evenly (else leave as is)."""
     devices = jax.local_devices()
     if len(devices) < 2 or seeds % len(devices):
@@ -148,7 +153,7 @@ def run(
     if config.pools.demonstrations:
         demos = demonstrations.load_for_config(config.pools.demonstrations, config)
     tr = make_trainer(config, demos)
-    fns = _compile(tr, seeds)
+    fns = compiled(tr)
     from darcjax.algo import pools as poolslib
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
@@ -162,7 +167,7 @@ def run(
     keys = seed_keys(tc.seed, seeds)
 
     t0 = time.perf_counter()
-    state = _shard_seeds(fns.init(keys), seeds)
+    state = shard_seeds(fns.init(keys), seeds)
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
