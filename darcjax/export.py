@@ -39,8 +39,6 @@ from darcjax.deploy.spec import (
     PolicySpec,
 )
 
-JUDGES = {"darc": (0, 1), "da_ddpg": (0, 0), "td3": (0,), "ddpg": (0,)}
-"""Critic judging each actor in darcjax.algo's acting rule (``make_act(..., judges=...)`` of each agent)."""
 ONNX_OPSET = 17
 
 
@@ -92,7 +90,9 @@ def policy_tensors(
     elif len(actors) == 1:
         critics, judges = [], ()  # TD3 and DDPG act with the actor alone
     else:
-        judges = JUDGES[algo]
+        from darcjax.algo import make_agent
+
+        judges = make_agent(AgentConfig(algo=algo), 1, 1).judges  # the acting rule's critic per actor
         used = sorted(set(judges))
         critics = [agent_state.critics[j] for j in used]
         judges = tuple(used.index(j) for j in judges)

@@ -60,6 +60,8 @@ class Agent:
     sample_noise: Callable[[jax.Array, Transition], jax.Array]
     update_with_noise: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, Metrics, dict]]
     networks: Networks
+    judges: tuple[int, ...]
+    """The critic that scores each actor's action in the acting rule (see :func:`make_act`)."""
 
 
 @dataclass(frozen=True)
@@ -202,13 +204,15 @@ def make_act(
 
 def finish_agent(
     nets: Networks,
+    cfg: AgentConfig,
     init: Callable[[jax.Array], AgentState],
-    act: Callable,
+    judges: tuple[int, ...],
     update_with_noise: Callable,
     minibatches: int,
     sample_noise: Callable[[jax.Array, Transition], jax.Array],
 ) -> Agent:
-    """Assemble an :class:`Agent`, deriving ``update`` from ``update_with_noise`` and ``sample_noise``."""
+    """Assemble an :class:`Agent`: the acting rule from ``judges`` (:func:`make_act`), ``update`` from
+    ``update_with_noise`` and ``sample_noise``."""
 
     def update(state: AgentState, batch: Transition, key: jax.Array) -> tuple[AgentState, Metrics]:
         state, metrics, _ = update_with_noise(state, batch, sample_noise(key, batch))
@@ -216,12 +220,13 @@ def finish_agent(
 
     return Agent(
         init=init,
-        act=act,
+        act=make_act(nets, cfg, judges),
         update=update,
         minibatches=minibatches,
         sample_noise=sample_noise,
         update_with_noise=update_with_noise,
         networks=nets,
+        judges=judges,
     )
 
 

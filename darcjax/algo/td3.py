@@ -93,5 +93,4 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
         return common.smoothing_noise(key, batch.action.shape, cfg)
 
-    act = common.make_act(nets, cfg, judges=(0,))
-    return common.finish_agent(nets, init, act, update_with_noise, MINIBATCHES, sample_noise)
+    return common.finish_agent(nets, cfg, init, (0,), update_with_noise, MINIBATCHES, sample_noise)
