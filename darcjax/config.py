@@ -70,7 +70,8 @@ class EnvConfig(_Section):
     contacts: bool | None = None
     """Robot-obstacle contacts in the physics. None (default) turns them on only for the ``beams`` collision
     rule: under the ``clearance`` rule an episode ends at d_n, before the hull (the robot's radius, smaller
-    than d_n) can touch anything, so contacts would cost time and never act."""
+    than d_n) can touch anything, so contacts would cost time and never act. With contacts on, use several
+    substeps: at one 0.1 s physics step the soft contact lets the hull sink about 2 cm into a wall."""
     obstacle_jitter: NonNegative = 0.0
     """Per-episode uniform displacement (metres) of each movable obstacle of the corridors."""
     random_layouts: PositiveInt = 1024
