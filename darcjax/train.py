@@ -97,24 +97,25 @@ def _checkpoint_tree(state: Any, with_pools: bool) -> dict:
 def evaluate_agent(
     tr: Trainer, evaluate_fn: Any, agent_state: Any, key: jax.Array, episodes: int
 ) -> Outcomes:
-    """Greedy outcomes of ``episodes`` episodes per seed (rounds of ``train.eval_envs`` environments),
-    concatenated along the environment axis. ``agent_state`` and ``key`` have a leading seed axis."""
+    """Greedy outcomes of ``episodes`` episodes per seed, in rounds of ``train.eval_envs`` environments:
+    per-episode fields (seeds, episodes); the traced trajectories and goals are the first round's.
+    ``agent_state`` and ``key`` have a leading seed axis."""
     rounds = math.ceil(episodes / tr.config.train.eval_envs)
     outs = []
     for r in range(rounds):
         keys = jax.vmap(lambda k, r=r: jax.random.fold_in(k, r))(key)
         outs.append(jax.device_get(evaluate_fn(agent_state, keys)))
-    cat = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outs)
-    keep = lambda x: x[:, :episodes] if x.ndim >= 2 and x.shape[1] >= episodes else x  # noqa: E731
-    return cat.replace(
-        success=keep(cat.success),
-        collision=keep(cat.collision),
-        timeout=keep(cat.timeout),
-        episode_return=keep(cat.episode_return),
-        length=keep(cat.length),
-        path_length=keep(cat.path_length),
-        shortest_path=keep(cat.shortest_path),
+    per_episode = (
+        "success",
+        "collision",
+        "timeout",
+        "episode_return",
+        "length",
+        "path_length",
+        "shortest_path",
     )
+    joined = {f: np.concatenate([getattr(o, f) for o in outs], axis=1)[:, :episodes] for f in per_episode}
+    return outs[0].replace(**joined)
 
 
 def _eval_key(seed: int, env_steps: int, seeds: int) -> jax.Array:

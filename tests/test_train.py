@@ -252,3 +252,16 @@ def test_make_train_compiles_a_whole_run():
     state, stats = jax.jit(make_train(cfg, seeds=2))(seed_keys(0, 2))
     assert stats.critic_loss.shape == (2, 4)
     assert np.all(np.asarray(state.env_steps) == 64 + 80)
+
+
+def test_evaluation_rounds_join_episodes_and_keep_one_rounds_traces():
+    from darcjax.train import compiled, evaluate_agent
+    from darcjax.trainer import make_trainer, seed_keys
+
+    tr = make_trainer(tiny("train.eval_envs=3"))
+    fns = compiled(tr)
+    agent = fns.init(seed_keys(0, 2)).agent
+    out = evaluate_agent(tr, fns.evaluate, agent, seed_keys(5, 2), episodes=7)  # 3 rounds of 3, cut to 7
+    assert out.success.shape == (2, 7) and out.shortest_path.shape == (2, 7)
+    assert out.trajectory.shape == (2, 41, 3, 2)  # max_steps 40 + 1, first round's 3 traces
+    assert np.all(out.success | out.collision | out.timeout)  # every episode ended one way
