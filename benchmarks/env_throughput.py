@@ -78,11 +78,18 @@ def main() -> None:
     p.add_argument("--arena", default="corridor_3m")
     p.add_argument("--num-envs", default="1,64,1024,4096", help="comma-separated batch sizes")
     p.add_argument("--steps", type=int, default=100, help="env steps per timed rollout")
-    p.add_argument("--no-contacts", action="store_true", help="env.contacts=False")
+    p.add_argument(
+        "--contacts",
+        choices=("on", "off"),
+        default=None,
+        help="env.contacts (default: the config's auto rule)",
+    )
     p.add_argument("--start-variants", type=int, default=None)
     p.add_argument("--substeps", type=int, default=None, help="env.substeps (default: the config's)")
     args = p.parse_args()
-    overrides: dict = {"contacts": not args.no_contacts}
+    overrides: dict = {}
+    if args.contacts:
+        overrides["contacts"] = args.contacts == "on"
     if args.start_variants:
         overrides["start_variants"] = args.start_variants
     if args.substeps:
