@@ -265,3 +265,34 @@ def test_evaluation_rounds_join_episodes_and_keep_one_rounds_traces():
     assert out.success.shape == (2, 7) and out.shortest_path.shape == (2, 7)
     assert out.trajectory.shape == (2, 41, 3, 2)  # max_steps 40 + 1, first round's 3 traces
     assert np.all(out.success | out.collision | out.timeout)  # every episode ended one way
+
+
+def test_evaluate_cli_writes_the_protocol_json_and_a_plot(tmp_path, reference_run, capsys):
+    from darcjax.evaluate import main as evaluate_main
+
+    ref_dir, _ = reference_run
+    out, png = tmp_path / "e.json", tmp_path / "t.png"
+    args = [
+        "--run",
+        str(ref_dir),
+        "--arena",
+        "open",
+        "--episodes",
+        "6",
+        "--json",
+        str(out),
+        "--plot",
+        str(png),
+    ]
+    assert evaluate_main(args) == 0
+    res = json.loads(out.read_text())
+    assert {"success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "episodes"} <= set(
+        res
+    )
+    assert res["episodes"] == 6 and res["arena"] == "open"
+    assert res["success_rate"] + res["collision_rate"] + res["timeout_rate"] == pytest.approx(1.0)
+    assert png.stat().st_size > 5000
+    assert "success_rate" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:
+        evaluate_main(["--run", str(tmp_path / "nowhere")])
+    assert e.value.code == 2
