@@ -4,7 +4,9 @@
 
 One JSON line per batch size. Steps run as a jitted ``lax.scan`` of the vmapped step (random actions drawn
 inside the scan); compile time is excluded (one warm-up call), results are blocked on. ``beams_only`` casts
-the env's B beams from every env's current pose, vmapped over envs, in a scan of the same length.
+the env's B beams from every env's current pose, vmapped over envs, in a scan of the same length;
+``physics_only`` runs the env's MJX physics (``env.substeps`` ``mjx.step`` calls per control period) on
+random (v, w) commands, so the full step's cost splits into physics, beams and the rest.
 """
 
 from __future__ import annotations
@@ -55,8 +57,19 @@ def bench(arena: str, num_envs: int, steps: int, overrides: dict) -> dict:
 
         return jax.lax.scan(body, pose, None, length=steps)[0]
 
+    vphysics = jax.vmap(env._physics)
+
+    @jax.jit
+    def physics(data, key):
+        def body(d, k):
+            cmd = jax.random.uniform(k, (num_envs, 2), minval=-0.2, maxval=0.2)
+            return vphysics(d, cmd), None
+
+        return jax.lax.scan(body, data, jax.random.split(key, steps))[0]
+
     t_env = _timed(rollout, state, jax.random.key(1))
     t_beams = _timed(beams, state.data, state.data.qpos[:, :3])
+    t_physics = _timed(physics, state.data, jax.random.key(2))
     return {
         "arena": arena,
         "num_envs": num_envs,
@@ -65,9 +78,12 @@ def bench(arena: str, num_envs: int, steps: int, overrides: dict) -> dict:
         "platform": jax.default_backend(),
         "env_steps_per_s": num_envs * steps / t_env,
         "beams_only_steps_per_s": num_envs * steps / t_beams,
+        "physics_only_steps_per_s": num_envs * steps / t_physics,
         "beams": env.config.lidar_beams,
         "substeps": env.config.substeps,
         "contacts": env.config.contacts,
+        "obstacle_jitter": env.config.obstacle_jitter,
+        "mocap_bodies": env.mj_model.nmocap,
         "jax": jax.__version__,
         "mujoco": mujoco.__version__,
     }
@@ -86,6 +102,12 @@ def main() -> None:
     )
     p.add_argument("--start-variants", type=int, default=None)
     p.add_argument("--substeps", type=int, default=None, help="env.substeps (default: the config's)")
+    p.add_argument(
+        "--obstacle-jitter",
+        type=float,
+        default=None,
+        help="env.obstacle_jitter in m (> 0 makes the obstacles mocap bodies that move per episode)",
+    )
     args = p.parse_args()
     overrides: dict = {}
     if args.contacts:
@@ -94,6 +116,8 @@ def main() -> None:
         overrides["start_variants"] = args.start_variants
     if args.substeps:
         overrides["substeps"] = args.substeps
+    if args.obstacle_jitter is not None:
+        overrides["obstacle_jitter"] = args.obstacle_jitter
     for n in (int(x) for x in args.num_envs.split(",") if x):
         print(json.dumps(bench(args.arena, n, args.steps, overrides)), flush=True)
 

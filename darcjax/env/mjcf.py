@@ -4,7 +4,9 @@
   the cheapest MJX has; a point inside the rectangle is as far from a plane as from the wall box);
   interior static walls are boxes on the world body; movable obstacles (jittered corridors, the
   ``random`` arena's slots) are mocap bodies, so each environment moves them through
-  ``data.mocap_pos`` / ``mocap_quat`` without touching the model. Discs are vertical capsules:
+  ``data.mocap_pos`` / ``mocap_quat`` without touching the model. Obstacles that never move (an arena
+  without jitter) are world-body geoms instead: every body costs kinematics, com and inertia work in each
+  MJX step, and the 8 mocap bodies of ``corridor_3m`` made that step about 1.5 times slower. Discs are vertical capsules:
   mjx.ray skips cylinders.
 - The robot is a sphere hull on a planar base (slide x, slide y, hinge yaw), zero gravity, no floor.
   Three velocity actuators track world-frame (vx, vy, w) targets. With the Euler integrator and
@@ -32,15 +34,19 @@ def _quat_z(yaw: float) -> str:
     return f"{math.cos(yaw / 2):.9g} 0 0 {math.sin(yaw / 2):.9g}"
 
 
-def _geom(ob: Obstacle, height: float, pos: str = "0 0") -> str:
+def _geom(ob: Obstacle, height: float, placed: bool = False) -> str:
+    """The obstacle's geom: at its body's origin, or (``placed``) at the obstacle's own pose."""
+    pose = (
+        f'pos="{ob.x:.9g} {ob.y:.9g} {height}" quat="{_quat_z(ob.yaw)}"' if placed else f'pos="0 0 {height}"'
+    )
     if isinstance(ob, Box):
         return (
-            f'<geom type="box" pos="{pos} {height}" size="{ob.hx:.9g} {ob.hy:.9g} {height}" '
+            f'<geom type="box" {pose} size="{ob.hx:.9g} {ob.hy:.9g} {height}" '
             f'material="obstacle" group="{OBSTACLE_GROUP}"/>'
         )
     # Vertical capsule: the cylindrical part spans z in [0, 2 height], the lidar plane is inside it.
     return (
-        f'<geom type="capsule" pos="{pos} {height}" size="{ob.radius:.9g} {height}" '
+        f'<geom type="capsule" {pose} size="{ob.radius:.9g} {height}" '
         f'material="obstacle" group="{OBSTACLE_GROUP}"/>'
     )
 
@@ -64,10 +70,12 @@ def build(
     timestep: float,
     contacts: bool,
     height: float = 0.5,
+    fixed: tuple[Obstacle, ...] = (),
 ) -> str:
     """MJCF for the enclosing ``bounds`` (xmin, xmax, ymin, ymax) as planes, interior ``static`` boxes
-    (world body), ``movable`` obstacles (one mocap body each, at their current pose), and the robot at the
-    origin. ``timestep`` is the physics step in seconds."""
+    (world body), ``movable`` obstacles (one mocap body each, at their current pose), ``fixed`` obstacles
+    (world-body geoms at their pose), and the robot at the origin. ``timestep`` is the physics step in
+    seconds."""
     walls = "\n    ".join(
         f'<geom name="wall{i}" type="box" pos="{b.x:.9g} {b.y:.9g} {height}" '
         f'size="{b.hx:.9g} {b.hy:.9g} {height}" quat="{_quat_z(b.yaw)}" material="obstacle" '
@@ -79,6 +87,7 @@ def build(
         f"{_geom(ob, height)}</body>"
         for i, ob in enumerate(movable)
     )
+    placed = "\n    ".join(_geom(ob, height, placed=True) for ob in fixed)
     r, m, inertia = robot.radius, robot.mass, robot.yaw_inertia
     robot_contype = 1 if contacts else 0
     return f"""<mujoco model="darcjax_{robot.name}">
@@ -97,6 +106,7 @@ def build(
   <worldbody>
     {_boundary_planes(bounds)}
     {walls}
+    {placed}
     {mocap}
     <body name="{ROBOT_BODY}" pos="0 0 {r:.9g}">
       <inertial pos="0 0 0" mass="{m:.9g}" diaginertia="{inertia:.9g} {inertia:.9g} {inertia:.9g}"/>

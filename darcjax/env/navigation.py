@@ -111,8 +111,8 @@ class StartBank:
 
     qpos: jax.Array  # (N, 3) x, y, yaw
     obstacles: jax.Array  # (N, M, 3) x, y, yaw
-    mocap_pos: jax.Array  # (N, M, 3)
-    mocap_quat: jax.Array  # (N, M, 4)
+    mocap_pos: jax.Array  # (N, M, 3); (N, 0, 3) when the obstacles never move (world geoms)
+    mocap_quat: jax.Array  # (N, M, 4); (N, 0, 4) likewise
     scan: jax.Array  # (N, B) noise-free ranges (m)
     goals: jax.Array  # (N, G, 2) m
     goal_path: jax.Array  # (N, G) grid shortest path start -> goal (m)
@@ -535,8 +535,20 @@ def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
         replace(ob, x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
         for ob, p in zip(slots, arrays["obstacles"][0], strict=True)
     )
+    # Obstacles that are the same in every variant never move: world geoms, no mocap bodies (cheaper).
+    fixed = cfg.arena != "random" and len({id(lay) for lay in variants}) == 1
+    if fixed:
+        for k in ("mocap_pos", "mocap_quat"):
+            arrays[k] = arrays[k][:, :0]
     xml = mjcf.build(
-        base.bounds, tuple(base.walls), first, prof, cfg.control_dt / cfg.substeps, cfg.contacts, base.height
+        base.bounds,
+        tuple(base.walls),
+        () if fixed else first,
+        prof,
+        cfg.control_dt / cfg.substeps,
+        cfg.contacts,
+        base.height,
+        fixed=first if fixed else (),
     )
     mj_model = mujoco.MjModel.from_xml_string(xml)
     mj_data = mujoco.MjData(mj_model)
