@@ -267,12 +267,19 @@ def validate(demos: Demonstrations, config: Config, source: str = "demonstration
         raise ConfigError(f"{source}: actions outside [-1, 1] (max |a| {np.abs(t.action).max():.3f})")
 
 
-def load_for_config(path: str | Path, config: Config) -> Transition:
+def load_for_config(path: str | Path, config: Config, log: Callable[[str], None] = print) -> Transition:
     """The transitions of the file at ``path`` (resolved by :func:`resolve`) as a NumPy
     :class:`~darcjax.algo.pools.Transition` with leading axis n, after checking it against ``config``;
-    :class:`ConfigError` on a mismatch or a corrupt file."""
+    :class:`ConfigError` on a mismatch or a corrupt file. Demonstrations of other arenas are valid
+    experience, but ``log`` says so when none of them is the config's arena."""
     demos = load(path)
     validate(demos, config, f"pools.demonstrations {resolve(path)}")
+    arenas = list(demos.metadata.get("arenas", []))
+    if arenas and config.env.arena not in arenas:
+        log(
+            f"note: pools.demonstrations {resolve(path)} was recorded in {', '.join(arenas)}, not in "
+            f"{config.env.arena} (the run's arena)"
+        )
     return demos.transitions
 
 

@@ -1,4 +1,6 @@
-"""Top-down drawings of arenas, the robot, its lidar beams and trajectories (matplotlib, Agg-safe).
+"""Top-down drawings of arenas, the robot, its lidar beams and trajectories, learning curves (per seed, or
+mean and spread over seeds), the observation, the reward terms, the wheel envelope and env throughput
+(matplotlib, Agg-safe).
 
 Every function draws into a given ``matplotlib.axes.Axes`` and returns it; nothing here imports pyplot, so
 ``fig = matplotlib.figure.Figure(); ax = fig.add_subplot(); ...; fig.savefig("x.png")`` works headless.
@@ -182,3 +184,223 @@ def plot_curves(
     if path:
         fig.savefig(path, dpi=120, bbox_inches="tight")
     return fig
+
+
+def _figure_and_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Any, Axes]:
+    from matplotlib.figure import Figure
+
+    fig = ax.figure if ax is not None else Figure(figsize=figsize)
+    return fig, (ax if ax is not None else fig.add_subplot())
+
+
+def _save(fig: Any, path: str | None) -> Any:
+    if path:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
+def plot_arenas(
+    arenas: dict[str, Any],
+    ncols: int = 3,
+    panel: tuple[float, float] = (4.0, 4.0),
+    path: str | None = None,
+    **kwargs: Any,
+) -> Any:
+    """One panel per ``label -> Layout or NavEnv`` (drawn by :func:`draw_arena` with ``kwargs``), titled by
+    the label, ``ncols`` panels a row, each ``panel`` (width, height) inches; save to ``path`` if given.
+    Returns the figure."""
+    from matplotlib.figure import Figure
+
+    n = len(arenas)
+    ncols = max(1, min(ncols, n))
+    nrows = -(-n // ncols)
+    fig = Figure(figsize=(panel[0] * ncols, panel[1] * nrows))
+    for i, (label, item) in enumerate(arenas.items()):
+        ax = fig.add_subplot(nrows, ncols, i + 1)
+        draw_arena(ax, item, **kwargs)
+        ax.set_title(label, fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+OBS_EXTRA_LABELS = ("d goal (m)", "heading (rad)", "v (m/s)", "w (rad/s)")
+"""The four values after the beams in an observation."""
+
+
+def plot_observation(
+    obs: np.ndarray, beams: int = 24, ax: Axes | None = None, path: str | None = None
+) -> Any:
+    """One observation (``beams`` + 4,) as bars: the ranges divided by the lidar's maximum range (beam i at
+    -fov/2 + i fov / (beams - 1) from the heading, right to left), then distance to the goal (m), heading
+    error (rad), v (m/s) and w (rad/s). Returns the figure."""
+    obs = np.asarray(obs, np.float64).ravel()
+    if obs.size != beams + len(OBS_EXTRA_LABELS):
+        raise ValueError(f"observation has {obs.size} values, expected {beams} beams + 4")
+    fig, ax = _figure_and_axes(ax, (9, 3))
+    ax.bar(np.arange(beams), obs[:beams], color="tab:red", alpha=0.7, label="range / max range")
+    ax.bar(np.arange(beams, obs.size), obs[beams:], color="tab:blue", label="goal and motion")
+    ax.axhline(0.0, color="k", lw=0.6)
+    marks = list(range(0, beams - 2, max(1, beams // 4)))
+    ax.set_xticks(
+        [*marks, *range(beams, obs.size)],
+        [*(f"beam {i}" for i in marks), *OBS_EXTRA_LABELS],
+        rotation=30,
+        ha="right",
+        fontsize=7,
+    )
+    ax.set_title("observation (" + ", ".join(f"{v:.2f}" for v in obs[beams:]) + ")", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)
+
+
+def plot_seed_curves(
+    runs: dict[str, list[dict]],
+    key: str = "eval_success_rate",
+    threshold: float | None = 0.9,
+    ax: Axes | None = None,
+    path: str | None = None,
+    spread: str = "minmax",
+    title: str | None = None,
+) -> Any:
+    """Mean over seeds of ``key`` against env steps, one line per run (label -> ``metrics.csv`` rows), with
+    the seeds' spread as a band (``spread``: ``minmax`` or ``std``, see
+    :func:`darcjax.analysis.seed_curves`); a dashed line at ``threshold`` unless None. Returns the figure."""
+    from darcjax.analysis import seed_curves
+
+    fig, ax = _figure_and_axes(ax, (6, 3.5))
+    for label, rows in runs.items():
+        x, mean, lo, hi = seed_curves(rows, key, spread)
+        if x.size == 0:
+            continue
+        (line,) = ax.plot(x, mean, marker="." if x.size < 30 else None, label=label)
+        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    if threshold is not None:
+        ax.axhline(threshold, color="0.4", ls="--", lw=0.8, label=f"threshold {threshold:g}")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel(key)
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_reward_terms(
+    rc: Any,
+    goal_radius: float,
+    collision_distance: float,
+    v_max: float,
+    w_max: float,
+    control_dt: float = 0.1,
+    points: int = 401,
+    path: str | None = None,
+) -> Any:
+    """The five reward terms of :mod:`darcjax.env.reward` (``rc``: a RewardConfig) each over its input, one
+    panel each: goal r_g over the progress d_prev - d_next in one step (m, within +-v_max * control_dt, outside
+    the goal disc; arriving pays ``rc.goal_reward`` instead), clearance r_c over the nearest-obstacle distance
+    d_min (m, 0 to 3 ``collision_distance``), speed r_v over v (m/s, 0 to ``v_max``), turn r_w over w (rad/s,
+    +-``w_max``) and oscillation r_o over the change of w between steps (rad/s, +-2 ``w_max``). Returns the
+    figure."""
+    from matplotlib.figure import Figure
+
+    from darcjax.env import reward as rw
+
+    step = v_max * control_dt
+    progress = np.linspace(-step, step, points)
+    far = goal_radius + 1.0
+    d_min = np.linspace(0.0, 3.0 * collision_distance, points)
+    v = np.linspace(0.0, v_max, points)
+    w = np.linspace(-w_max, w_max, points)
+    dw = np.linspace(-2.0 * w_max, 2.0 * w_max, points)
+    panels = (
+        (
+            "goal r_g",
+            "progress d_prev - d_next (m/step)",
+            progress,
+            rw.goal_term(far + progress, far, goal_radius, rc),
+        ),
+        (
+            "clearance r_c",
+            "nearest obstacle d_min (m)",
+            d_min,
+            rw.clearance_term(d_min, collision_distance, rc),
+        ),
+        ("speed r_v", "v (m/s)", v, rw.speed_term(v, rc)),
+        ("turn r_w", "w (rad/s)", w, rw.turn_term(w, rc)),
+        ("oscillation r_o", "w - w_prev (rad/s)", dw, rw.oscillation_term(dw, np.zeros_like(dw), rc)),
+    )
+    fig = Figure(figsize=(3.2 * len(panels), 3.0))
+    for i, (title, xlabel, x, y) in enumerate(panels):
+        ax = fig.add_subplot(1, len(panels), i + 1)
+        ax.plot(x, np.asarray(y), color="tab:purple")
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(xlabel, fontsize=8)
+    fig.axes[0].set_title(f"goal r_g (arrival: {rc.goal_reward:g})", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_wheel_envelope(
+    robot: Any,
+    w_max: float,
+    actions: np.ndarray | None = None,
+    fixed_v: float | None = None,
+    ax: Axes | None = None,
+    path: str | None = None,
+) -> Any:
+    """The (w, v) commands a differential drive can follow, forward only: the triangle
+    ``v + |w| L/2 <= v_max``, v >= 0 (``robot``: a :class:`darcjax.env.robot.RobotProfile`); the action
+    mapping's box [-w_max, w_max] x [0, v_max] rad/s x m/s (dashed); and for ``actions`` (N, 2) in [-1, 1] where
+    they land after the mapping (grey) and after the wheel envelope (blue). Acceleration limits are left out.
+    Returns the figure."""
+    fig, ax = _figure_and_axes(ax, (5, 3.5))
+    v_max = robot.wheel_radius * robot.max_wheel_speed
+    w_top = 2.0 * v_max / robot.wheel_separation
+    tri = np.array([[-w_top, 0.0], [0.0, v_max], [w_top, 0.0]])
+    ax.add_patch(Polygon(tri, closed=True, color="tab:green", alpha=0.2, label="wheel envelope"))
+    ax.add_patch(
+        Rectangle((-w_max, 0.0), 2 * w_max, v_max, fill=False, ls="--", ec="0.3", label="action mapping")
+    )
+    if actions is not None:
+        import jax
+
+        from darcjax.env import robot as robot_lib
+
+        a = np.asarray(actions, np.float32).reshape(-1, 2)
+        target = jax.vmap(
+            lambda x: robot_lib.action_to_command(x, robot.max_linear_velocity, w_max, fixed_v)
+        )(a)
+        command = np.asarray(jax.vmap(lambda c: robot_lib.wheel_envelope(c, robot))(target))
+        target = np.asarray(target)
+        ax.scatter(target[:, 1], target[:, 0], s=4, color="0.6", label="mapped actions")
+        ax.scatter(command[:, 1], command[:, 0], s=4, color="tab:blue", label="after the envelope")
+    ax.set_xlim(-1.1 * max(w_top, w_max), 1.1 * max(w_top, w_max))
+    ax.set_ylim(-0.05 * v_max, 1.15 * v_max)
+    ax.set_xlabel("w (rad/s)")
+    ax.set_ylabel("v (m/s)")
+    ax.set_title(f"{robot.name}, action w_max {w_max:g} rad/s: |v| + |w| L/2 <= {v_max:g} m/s", fontsize=9)
+    ax.legend(fontsize=7, loc="upper right")
+    return _save(fig, path)
+
+
+def plot_throughput(
+    batch_sizes: Any,
+    steps_per_s: Any,
+    label: str | None = None,
+    ax: Axes | None = None,
+    path: str | None = None,
+) -> Any:
+    """Env steps per second (summed over the batch) against the number of environments stepped together,
+    log-log, with the linear scaling of the first point dashed. ``batch_sizes`` and ``steps_per_s`` (K,).
+    Returns the figure."""
+    fig, ax = _figure_and_axes(ax, (5, 3.5))
+    b = np.asarray(batch_sizes, np.float64)
+    s = np.asarray(steps_per_s, np.float64)
+    ax.plot(b, s, marker="o", label=label or "measured")
+    ax.plot(b, s[0] * b / b[0], ls="--", color="0.5", lw=0.8, label="linear in batch size")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("environments stepped together")
+    ax.set_ylabel("env steps / s")
+    ax.legend(fontsize=7)
+    return _save(fig, path)

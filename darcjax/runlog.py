@@ -65,6 +65,9 @@ class RunLog:
 
 
 def read_metrics(run_dir: str | Path) -> list[dict[str, float]]:
-    """metrics.csv as a list of dicts of floats."""
+    """metrics.csv as a list of dicts of floats (an empty field reads as NaN)."""
     with (Path(run_dir) / "metrics.csv").open() as f:
-        return [{k: float(v) for k, v in r.items()} for r in csv.DictReader(f)]
+        return [
+            {k: float(v) if v not in ("", None) else math.nan for k, v in r.items()}
+            for r in csv.DictReader(f)
+        ]

@@ -152,7 +152,7 @@ def run(
 
     demos = None
     if config.pools.demonstrations:
-        demos = demonstrations.load_for_config(config.pools.demonstrations, config)
+        demos = demonstrations.load_for_config(config.pools.demonstrations, config, log)
     tr = make_trainer(config, demos)
     fns = compiled(tr)
     from darcjax.algo import pools as poolslib
@@ -196,8 +196,13 @@ def run(
     jax.block_until_ready(state)
 
     chunk = fns.chunk.lower(state, 0).compile()
+    # Compiled here so that the first evaluation's compile does not count as training wall time.
+    evaluate_fn = fns.evaluate.lower(state.agent, _eval_key(tc.seed, 0, seeds)).compile()
     compile_s = time.perf_counter() - t0
-    log(f"compiled in {compile_s:.1f} s (init, warm-up and one chunk of {tr.steps_per_chunk} env steps)")
+    log(
+        f"compiled in {compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env steps, "
+        "the evaluation)"
+    )
 
     total_chunks = num_chunks(config)
     env_steps = int(np.asarray(state.env_steps).ravel()[0])
@@ -233,7 +238,7 @@ def run(
     def evaluate_now(step_no: int) -> dict:
         nonlocal best_success
         out = evaluate_agent(
-            tr, fns.evaluate, state.agent, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
+            tr, evaluate_fn, state.agent, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
         )
         summary = summarize(out)
         summary["per_seed"] = summarize_per_seed(out)

@@ -79,11 +79,15 @@ def test_round_trip_and_load_for_config(cfg, demos, saved):
     assert back.metadata["seed"] == SEED and back.metadata["arenas"] == ["open"]
     assert back.metadata["reward"]["goal_reward"] == cfg.reward.goal_reward
     assert back.metadata["observation"]["extra"] == list(dm.OBS_EXTRA_ORDER)
-    t = dm.load_for_config(saved, cfg)
+    notes = []
+    t = dm.load_for_config(saved, cfg, log=notes.append)
+    assert notes == []
     assert isinstance(t.obs, np.ndarray) and t.obs.shape == (N, 28) and t.reward.dtype == np.float32
     np.testing.assert_array_equal(t.action, demos.transitions.action)
     # another arena, episode limit or noise is fine: the recording is still the learner's kind of experience
-    dm.load_for_config(saved, cfg.replace(env={"arena": "corridor_3m", "max_steps": 50, "lidar_noise": 0.0}))
+    other = cfg.replace(env={"arena": "corridor_3m", "max_steps": 50, "lidar_noise": 0.0})
+    dm.load_for_config(saved, other, log=notes.append)
+    assert len(notes) == 1 and "recorded in open, not in corridor_3m" in notes[0]
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,6 @@
 """Action mapping, wheel envelope and acceleration limits against hand-computed numbers."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -90,3 +91,19 @@ def test_full_chain_waffle_and_burger():
     fixed = EnvConfig(fixed_linear_velocity=0.2)
     out = rb.command(jnp.array([-1.0, 0.0]), jnp.array([0.2, 0.0]), WAFFLE, fixed)
     np.testing.assert_allclose(out, [0.2, 0.0], rtol=1e-6)
+
+
+def test_command_chain_takes_a_batch_like_a_vmap():
+    prof = WAFFLE
+    cfg = EnvConfig()
+    rng = np.random.default_rng(3)
+    actions = jnp.asarray(rng.uniform(-1.2, 1.2, (64, 2)), jnp.float32)
+    prev = jnp.asarray(rng.uniform(-0.2, 0.2, (64, 2)), jnp.float32)
+    batched = rb.command(actions, prev, prof, cfg)
+    rowwise = jax.vmap(lambda a, p: rb.command(a, p, prof, cfg))(actions, prev)
+    assert batched.shape == (64, 2)
+    np.testing.assert_allclose(batched, rowwise, atol=1e-7)
+    wheels = rb.wheel_speeds(batched, prof)
+    np.testing.assert_allclose(wheels, jax.vmap(lambda c: rb.wheel_speeds(c, prof))(batched), atol=1e-6)
+    fixed = rb.action_to_command(actions, 0.26, 1.0, fixed_v=0.15)
+    np.testing.assert_allclose(fixed[:, 0], 0.15)

@@ -50,3 +50,58 @@ def test_trajectories_coloured_by_outcome(tmp_path):
     paths = [ln for ln in ax.lines if len(ln.get_xdata()) > 1]
     assert [len(ln.get_xdata()) for ln in paths] == [4, 2, 3]  # NaN tails dropped
     assert [ln.get_color() for ln in paths] == ["tab:blue", "tab:red", "tab:orange"]
+
+
+def _eval_rows(values):
+    """metrics rows from {seed: [eval success at env step 100, 200, ...]}."""
+    return [
+        {"env_steps": 100.0 * (i + 1), "seed": float(s), "wall_s": float(i), "eval_success_rate": v}
+        for s, vals in values.items()
+        for i, v in enumerate(vals)
+    ]
+
+
+def test_seed_curves_one_mean_line_and_band_per_run(tmp_path):
+    from darcjax.plotting import plot_seed_curves
+
+    runs = {
+        "a": _eval_rows({0: [math.nan, 0.25, 0.5], 1: [math.nan, 0.75, 1.0]}),
+        "b": _eval_rows({0: [0.0, 0.5, 1.0]}),
+        "never evaluated": _eval_rows({0: [math.nan, math.nan]}),
+    }
+    fig = plot_seed_curves(runs, threshold=0.6, path=str(tmp_path / "s.png"))
+    assert (tmp_path / "s.png").stat().st_size > 5000
+    ax = fig.axes[0]
+    assert len(ax.lines) == 3 and len(ax.collections) == 2  # two means and the threshold; two bands
+    np.testing.assert_array_equal(ax.lines[0].get_xdata(), [200.0, 300.0])
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), [0.5, 0.75])
+    np.testing.assert_array_equal(ax.lines[2].get_ydata(), [0.6, 0.6])
+    band = ax.collections[0].get_paths()[0].vertices
+    assert band[:, 1].min() == 0.25 and band[:, 1].max() == 1.0
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["a", "b", "threshold 0.6"]
+    assert len(plot_seed_curves(runs, threshold=None).axes[0].lines) == 2
+
+
+def test_throughput_log_log_with_the_linear_reference(tmp_path):
+    from darcjax.plotting import plot_throughput
+
+    fig = plot_throughput([1, 10, 100], [50.0, 400.0, 1000.0], "cpu", path=str(tmp_path / "t.png"))
+    assert (tmp_path / "t.png").stat().st_size > 5000
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log" and len(ax.lines) == 2
+    np.testing.assert_array_equal(ax.lines[0].get_ydata(), [50.0, 400.0, 1000.0])
+    np.testing.assert_array_equal(ax.lines[1].get_ydata(), [50.0, 500.0, 5000.0])
+
+
+def test_observation_bars(tmp_path):
+    import pytest
+
+    from darcjax.plotting import plot_observation
+
+    obs = np.concatenate([np.linspace(0.1, 1.0, 24), [4.0, -0.5, 0.2, 0.1]])
+    fig = plot_observation(obs, path=str(tmp_path / "o.png"))
+    assert (tmp_path / "o.png").stat().st_size > 5000
+    heights = [p.get_height() for p in fig.axes[0].patches]
+    np.testing.assert_allclose(heights, obs)
+    with pytest.raises(ValueError, match="27 values"):
+        plot_observation(obs[:-1])

@@ -71,31 +71,32 @@ def angular_range(robot: RobotProfile, env: EnvConfig) -> float:
 def action_to_command(
     action: jax.Array, v_max: float, w_max: float, fixed_v: float | None = None
 ) -> jax.Array:
-    """Map a raw action (2,) in [-1, 1] (clipped first) to (v m/s in [0, v_max], w rad/s in
-    [-w_max, w_max])."""
+    """Map a raw action (..., 2) in [-1, 1] (clipped first) to (v m/s in [0, v_max], w rad/s in
+    [-w_max, w_max]) (..., 2)."""
     a = jnp.clip(jnp.asarray(action, jnp.float32), -1.0, 1.0)
-    v = 0.5 * (a[0] + 1.0) * v_max if fixed_v is None else jnp.float32(fixed_v)
-    return jnp.stack([v, a[1] * w_max]).astype(jnp.float32)
+    v = 0.5 * (a[..., 0] + 1.0) * v_max if fixed_v is None else jnp.full_like(a[..., 0], fixed_v)
+    return jnp.stack([v, a[..., 1] * w_max], axis=-1).astype(jnp.float32)
 
 
 def wheel_envelope(command: jax.Array, robot: RobotProfile) -> jax.Array:
-    """Scale (v, w) (2,) into ``|v| + |w| L/2 <= r * max_wheel_speed``, keeping the curvature w / v."""
+    """Scale (v, w) (..., 2) into ``|v| + |w| L/2 <= r * max_wheel_speed``, keeping the curvature w / v."""
     limit = robot.wheel_radius * robot.max_wheel_speed
-    demand = jnp.abs(command[0]) + jnp.abs(command[1]) * (0.5 * robot.wheel_separation)
+    demand = jnp.abs(command[..., 0]) + jnp.abs(command[..., 1]) * (0.5 * robot.wheel_separation)
     scale = jnp.minimum(1.0, limit / jnp.maximum(demand, 1e-9))
-    return command * scale
+    return command * scale[..., None]
 
 
 def acceleration_limit(
     command: jax.Array, previous: jax.Array, linear_accel: float, angular_accel: float, dt: float
 ) -> jax.Array:
-    """Clip (v, w) (2,) to within (linear_accel, angular_accel) * dt of ``previous`` (2,)."""
+    """Clip (v, w) (..., 2) to within (linear_accel, angular_accel) * dt of ``previous`` (..., 2)."""
     step = jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
     return jnp.clip(command, previous - step, previous + step)
 
 
 def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: EnvConfig) -> jax.Array:
-    """The whole chain: action (2,) in [-1, 1] and the previous command (2,) -> the command (v, w) (2,)."""
+    """The whole chain: action (..., 2) in [-1, 1] and the previous command (..., 2) -> the command (v, w)
+    (..., 2)."""
     target = action_to_command(
         action, robot.max_linear_velocity, angular_range(robot, env), env.fixed_linear_velocity
     )
@@ -106,9 +107,10 @@ def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: En
 
 
 def wheel_speeds(command: jax.Array, robot: RobotProfile) -> jax.Array:
-    """(w_left, w_right) rad/s of the wheels for (v, w): inverse of v = r (wR + wL)/2, w = r (wR - wL)/L."""
-    half = 0.5 * robot.wheel_separation * command[1]
-    return jnp.stack([command[0] - half, command[0] + half]) / robot.wheel_radius
+    """(w_left, w_right) (..., 2) rad/s of the wheels for (v, w) (..., 2): inverse of v = r (wR + wL)/2,
+    w = r (wR - wL)/L."""
+    half = 0.5 * robot.wheel_separation * command[..., 1]
+    return jnp.stack([command[..., 0] - half, command[..., 0] + half], axis=-1) / robot.wheel_radius
 
 
 __all__ = [

@@ -1,0 +1,97 @@
+"""``python -m darcjax.compare``: runs side by side, over their seeds (the paper's ablation tables).
+
+    python -m darcjax.compare runs/darc runs/darc_pee runs/peemef_darc --threshold 0.9 \
+        --plot ablation.png --json ablation.json
+
+Reads each run folder's ``metrics.csv`` (every seed of a ``--seeds N`` run) and prints, per run: the seeds,
+the env steps and training wall seconds at which the seed-mean of ``--key`` (default greedy evaluation
+success) first reaches ``--threshold``, each seed's own first env steps there, and the seed-mean at the
+end and at its best. ``--plot`` draws the seed-mean curves with their min-max band. Training wall seconds
+exclude compilation and include evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from darcjax import analysis
+from darcjax.runlog import read_metrics
+
+
+def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
+    """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
+    seeds = sorted({int(r["seed"]) for r in rows if "seed" in r and not math.isnan(float(r["seed"]))})
+    if not seeds:
+        seeds, by_seed = [0], {0: list(rows)}
+    else:
+        by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in seeds}
+    return [analysis.time_to_threshold(by_seed[s], key, threshold)["env_steps"] for s in seeds]
+
+
+def compare(
+    runs: Mapping[str, Sequence[Mapping[str, Any]]], key: str = "eval_success_rate", threshold: float = 0.9
+) -> list[dict[str, Any]]:
+    """One dict per labelled run: :func:`darcjax.analysis.time_to_threshold` of the seed mean, plus
+    ``seeds`` and ``per_seed_env_steps`` (:func:`per_seed_steps`)."""
+    out = []
+    for row in analysis.threshold_table(runs, key, threshold):
+        steps = per_seed_steps(runs[row["run"]], key, threshold)
+        out.append({**row, "seeds": len(steps), "per_seed_env_steps": steps})
+    return out
+
+
+def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
+    """Markdown: the threshold table with each seed's env steps to the threshold appended."""
+    lines = analysis.format_threshold_table(table, key).splitlines()
+    lines[0] += " seeds | each seed's env steps |"
+    lines[1] += " ---: | --- |"
+    for i, t in enumerate(table):
+        each = ", ".join("-" if s is None else f"{s:,}" for s in t["per_seed_env_steps"])
+        lines[2 + i] += f" {t['seeds']} | {each} |"
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m darcjax.compare",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("runs", nargs="+", help="run folders (each with a metrics.csv)")
+    p.add_argument("--labels", nargs="+", help="one label per run (default: the folder names)")
+    p.add_argument("--key", default="eval_success_rate", help="metrics.csv column (default: %(default)s)")
+    p.add_argument("--threshold", type=float, default=0.9)
+    p.add_argument("--plot", help="write the seed-mean curves to this image file")
+    p.add_argument("--json", help="write the table as JSON to this file")
+    args = p.parse_args(argv)
+    labels = args.labels or [Path(r).name for r in args.runs]
+    if len(labels) != len(args.runs):
+        p.error(f"{len(labels)} labels for {len(args.runs)} runs")
+    runs = {}
+    for label, folder in zip(labels, args.runs, strict=True):
+        csv = Path(folder) / "metrics.csv"
+        if not csv.is_file():
+            p.error(f"{folder}: no metrics.csv (not a darcjax run folder?)")
+        rows = read_metrics(folder)
+        if rows and args.key not in rows[0]:
+            p.error(f"{folder}: metrics.csv has no column {args.key!r}")
+        runs[label] = rows
+    table = compare(runs, args.key, args.threshold)
+    print(format_table(table, args.key))
+    if args.json:
+        Path(args.json).write_text(json.dumps(table, indent=1))
+    if args.plot:
+        from darcjax.plotting import plot_seed_curves
+
+        plot_seed_curves(runs, key=args.key, threshold=args.threshold, path=args.plot)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,64 @@
+"""python -m darcjax.compare on hand-made run folders: thresholds crossed per seed and by the seed mean."""
+
+import csv
+import json
+
+import pytest
+
+from darcjax import compare
+
+NAN = float("nan")
+
+
+def _write(folder, rows):
+    folder.mkdir()
+    with (folder / "metrics.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["env_steps", "seed", "wall_s", "eval_success_rate"])
+        w.writeheader()
+        w.writerows(rows)
+
+
+def _rows(curves, wall_per_step=0.01):
+    """curves: seed -> [(env_steps, success or NaN)]."""
+    return [
+        {"env_steps": s, "seed": seed, "wall_s": s * wall_per_step, "eval_success_rate": v}
+        for seed, pts in curves.items()
+        for s, v in pts
+    ]
+
+
+def test_mean_and_per_seed_crossings(tmp_path, capsys):
+    # seed 0 crosses 0.9 at 200, seed 1 at 300; the mean (0.5, 0.7, 0.95) crosses at 300.
+    a = _rows({0: [(100, 0.4), (150, NAN), (200, 0.9), (300, 1.0)], 1: [(100, 0.6), (200, 0.5), (300, 0.9)]})
+    # never reaches 0.9: best mean 0.6 at 200, final 0.3
+    b = _rows({0: [(100, 0.2), (200, 0.6), (300, 0.3)]})
+    _write(tmp_path / "a", a)
+    _write(tmp_path / "b", b)
+    out = tmp_path / "t.json"
+    plot = tmp_path / "c.png"
+    rc = compare.main([str(tmp_path / "a"), str(tmp_path / "b"), "--json", str(out), "--plot", str(plot)])
+    assert rc == 0
+    table = json.loads(out.read_text())
+    ta, tb = table
+    assert ta["run"] == "a" and ta["seeds"] == 2
+    assert ta["env_steps"] == 300 and ta["wall_s"] == pytest.approx(3.0)
+    assert ta["value"] == pytest.approx(0.95) and ta["final"] == pytest.approx(0.95)
+    assert ta["per_seed_env_steps"] == [200, 300]
+    assert tb["env_steps"] is None and tb["per_seed_env_steps"] == [None]
+    assert tb["best"] == pytest.approx(0.6) and tb["final"] == pytest.approx(0.3)
+    text = capsys.readouterr().out
+    assert "not reached" in text and "200, 300" in text
+    assert plot.stat().st_size > 1000
+
+
+def test_bad_folder_and_labels(tmp_path):
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "missing")])
+    assert e.value.code == 2
+    _write(tmp_path / "a", _rows({0: [(100, 0.5)]}))
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "a"), "--labels", "x", "y"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "a"), "--key", "no_such_column"])
+    assert e.value.code == 2
