@@ -16,6 +16,7 @@ import json
 import time
 
 import jax
+import jax.numpy as jnp
 import mujoco
 
 from darcjax.env import make
@@ -62,7 +63,8 @@ def bench(arena: str, num_envs: int, steps: int, overrides: dict) -> dict:
     @jax.jit
     def physics(data, key):
         def body(d, k):
-            cmd = jax.random.uniform(k, (num_envs, 2), minval=-0.2, maxval=0.2)
+            # forward speeds in [0, 0.2] m/s, turn rates in [-0.2, 0.2] rad/s, as the robot can be commanded
+            cmd = jax.random.uniform(k, (num_envs, 2), minval=jnp.array([0.0, -0.2]), maxval=0.2)
             return vphysics(d, cmd), None
 
         return jax.lax.scan(body, data, jax.random.split(key, steps))[0]

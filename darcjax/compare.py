@@ -26,12 +26,11 @@ from darcjax.runlog import read_metrics
 
 def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
     """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
-    seeds = sorted({int(r["seed"]) for r in rows if "seed" in r and not math.isnan(float(r["seed"]))})
-    if not seeds:
-        seeds, by_seed = [0], {0: list(rows)}
-    else:
-        by_seed = {s: [r for r in rows if int(r["seed"]) == s] for s in seeds}
-    return [analysis.time_to_threshold(by_seed[s], key, threshold)["env_steps"] for s in seeds]
+    by_seed: dict[int, list[Mapping[str, Any]]] = {}
+    for r in rows:  # a row without a seed (a one-seed run of an older layout) counts as seed 0
+        s = float(r.get("seed", math.nan))
+        by_seed.setdefault(0 if math.isnan(s) else int(s), []).append(r)
+    return [analysis.time_to_threshold(by_seed[s], key, threshold)["env_steps"] for s in sorted(by_seed)]
 
 
 def compare(
@@ -73,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     labels = args.labels or [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         p.error(f"{len(labels)} labels for {len(args.runs)} runs")
+    if len(set(labels)) != len(labels):
+        p.error(f"two runs share a label ({', '.join(labels)}); give --labels")
     runs = {}
     for label, folder in zip(labels, args.runs, strict=True):
         csv = Path(folder) / "metrics.csv"

@@ -10,13 +10,17 @@ Units: metres, radians.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.patches import Circle, Polygon, Rectangle
 
 from darcjax.env.layouts import Box, Disc, Layout, Obstacle
+
+if TYPE_CHECKING:
+    from darcjax.config import RewardConfig
+    from darcjax.env.robot import RobotProfile
 
 _PARKED = 500.0  # metres: slots beyond this are unused (the env parks them ~1000 m away)
 
@@ -285,7 +289,7 @@ def plot_seed_curves(
 
 
 def plot_reward_terms(
-    rc: Any,
+    rc: RewardConfig,
     goal_radius: float,
     collision_distance: float,
     v_max: float,
@@ -341,7 +345,7 @@ def plot_reward_terms(
 
 
 def plot_wheel_envelope(
-    robot: Any,
+    robot: RobotProfile,
     w_max: float,
     actions: np.ndarray | None = None,
     fixed_v: float | None = None,
@@ -362,15 +366,11 @@ def plot_wheel_envelope(
         Rectangle((-w_max, 0.0), 2 * w_max, v_max, fill=False, ls="--", ec="0.3", label="action mapping")
     )
     if actions is not None:
-        import jax
-
         from darcjax.env import robot as robot_lib
 
         a = np.asarray(actions, np.float32).reshape(-1, 2)
-        target = jax.vmap(
-            lambda x: robot_lib.action_to_command(x, robot.max_linear_velocity, w_max, fixed_v)
-        )(a)
-        command = np.asarray(jax.vmap(lambda c: robot_lib.wheel_envelope(c, robot))(target))
+        target = robot_lib.action_to_command(a, robot.max_linear_velocity, w_max, fixed_v)
+        command = np.asarray(robot_lib.wheel_envelope(target, robot))
         target = np.asarray(target)
         ax.scatter(target[:, 1], target[:, 0], s=4, color="0.6", label="mapped actions")
         ax.scatter(command[:, 1], command[:, 0], s=4, color="tab:blue", label="after the envelope")

@@ -35,6 +35,10 @@ from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys
 EVAL_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "mean_return")
 
 
+class ResumeError(RuntimeError):
+    """A checkpoint that cannot be restored into the current train state."""
+
+
 class NonFiniteError(RuntimeError):
     """Training produced a non-finite loss or parameter."""
 
@@ -177,7 +181,13 @@ def run(
         if step is None:
             raise FileNotFoundError(f"{run_dir} has no complete checkpoint to resume from")
         meta = ckpt.meta(step)
-        tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
+        try:
+            tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
+        except (ValueError, TypeError, KeyError) as e:  # orbax: shapes or structure differ
+            raise ResumeError(
+                f"{run_dir / 'checkpoints' / str(step)} does not fit this config's train state (written "
+                f"by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
+            ) from e
         state = state.replace(
             agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]
         )
@@ -411,6 +421,9 @@ def main(argv: list[str] | None = None) -> int:
     except NonFiniteError as e:
         print(f"python -m darcjax.train: {e}", file=sys.stderr)
         return 3
+    except ResumeError as e:
+        print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
+        return 2
     return 130 if result.interrupted else 0
 
 

@@ -62,3 +62,9 @@ def test_bad_folder_and_labels(tmp_path):
     with pytest.raises(SystemExit) as e:
         compare.main([str(tmp_path / "a"), "--key", "no_such_column"])
     assert e.value.code == 2
+    (tmp_path / "b").mkdir()
+    _write(tmp_path / "b" / "a", _rows({0: [(100, 0.9)]}))
+    with pytest.raises(SystemExit) as e:  # runs/x/a and runs/y/a would share the label "a"
+        compare.main([str(tmp_path / "a"), str(tmp_path / "b" / "a")])
+    assert e.value.code == 2
+    assert compare.main([str(tmp_path / "a"), str(tmp_path / "b" / "a"), "--labels", "x", "y"]) == 0

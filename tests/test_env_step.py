@@ -256,3 +256,44 @@ def test_one_substep_matches_five_within_a_millimetre():
     # v 0.174 m/s (the wheel envelope at w 0.6), so under 1 mm per step over the 20 steps.
     assert np.linalg.norm(finals[0][:2] - finals[1][:2]) < 1e-3 * 20
     assert np.linalg.norm(finals[0][:2]) > 0.3  # it did move
+
+
+def test_fixed_obstacles_are_world_geoms_that_the_beams_see_as_mocap_bodies_would():
+    import mujoco
+
+    from darcjax.env import lidar, mjcf
+
+    env = make("corridor_3m", lidar_noise=0.0, start_variants=4, goal_candidates=4)
+    assert env.mj_model.nmocap == 0 and env.mj_model.nbody == 2
+    assert env.bank.mocap_pos.shape == (4, 0, 3) and env.bank.mocap_quat.shape == (4, 0, 4)
+    assert env.bank.obstacles.shape == (4, len(env.slots), 3)  # poses kept for the clearance
+    jittered = make("corridor_3m", obstacle_jitter=0.1, start_variants=4, goal_candidates=4)
+    assert jittered.mj_model.nmocap == len(jittered.slots) == len(env.slots) > 0
+    # the same layout with its obstacles as mocap bodies (the build for moving obstacles)
+    c = env.config
+    xml = mjcf.build(
+        env.layout.bounds,
+        tuple(env.layout.walls),
+        env.slots,
+        env.robot,
+        c.control_dt,
+        False,
+        env.layout.height,
+    )
+    mm = mujoco.MjModel.from_xml_string(xml)
+    mocap_model, mocap_data0 = mjx.put_model(mm), mjx.put_data(mm, mujoco.MjData(mm))
+    angles = jnp.asarray(env.beam_angles)
+
+    mocap_robot = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_BODY, mjcf.ROBOT_BODY)
+
+    def ranges(model, data0, robot_body, pose):
+        d = mjx.kinematics(model, data0.replace(qpos=pose))
+        return lidar.scan(model, d, pose, angles, env.robot.radius, robot_body, 0.12, 3.5)
+
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        pose = jnp.asarray([rng.uniform(-12, 12), rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)], jnp.float32)
+        a = ranges(env.model, env.data0, env.robot_body, pose)
+        b = ranges(mocap_model, mocap_data0, mocap_robot, pose)
+        np.testing.assert_allclose(a, b, atol=1e-5)
+    assert float(jnp.min(a)) < 3.5  # the poses see obstacles, not only free space

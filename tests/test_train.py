@@ -296,3 +296,15 @@ def test_evaluate_cli_writes_the_protocol_json_and_a_plot(tmp_path, reference_ru
     with pytest.raises(SystemExit) as e:
         evaluate_main(["--run", str(tmp_path / "nowhere")])
     assert e.value.code == 2
+
+
+def test_resume_from_a_checkpoint_of_another_shape_is_refused_clearly(tmp_path):
+    from darcjax import train
+
+    d = tmp_path / "r"
+    run(tiny(), d, progress=False, log=lambda *_: None, stop_after_chunks=1)
+    # the same folder, but its config now asks for wider networks than the checkpoint holds
+    text = (d / "config.yaml").read_text()
+    assert "- 16" in text
+    (d / "config.yaml").write_text(text.replace("- 16", "- 24"))
+    assert train.main(["--resume", str(d)]) == 2

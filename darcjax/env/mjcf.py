@@ -5,8 +5,8 @@
   interior static walls are boxes on the world body; movable obstacles (jittered corridors, the
   ``random`` arena's slots) are mocap bodies, so each environment moves them through
   ``data.mocap_pos`` / ``mocap_quat`` without touching the model. Obstacles that never move (an arena
-  without jitter) are world-body geoms instead: every body costs kinematics, com and inertia work in each
-  MJX step, and the 8 mocap bodies of ``corridor_3m`` made that step about 1.5 times slower. Discs are vertical capsules:
+  without jitter) are world-body geoms instead: every body costs kinematics, com and inertia work in
+  each MJX step (``corridor_3m``'s 8 mocap bodies made its physics alone 1.3-1.7 times slower on a CPU). Discs are vertical capsules:
   mjx.ray skips cylinders.
 - The robot is a sphere hull on a planar base (slide x, slide y, hinge yaw), zero gravity, no floor.
   Three velocity actuators track world-frame (vx, vy, w) targets. With the Euler integrator and

@@ -17,6 +17,10 @@ shortest-path lengths from the start (one distance field per variant). Goals are
 lie on a ``grid_resolution`` lattice. A reset gathers a random variant and a random goal and adds fresh
 lidar noise: no second scan, no physics.
 
+Obstacles that no variant moves (a corridor without jitter) are world geoms of the model, not mocap bodies:
+the bank's mocap arrays are then empty, (N, 0, 3) and (N, 0, 4), and ``EnvState.obstacles`` still holds
+their poses for the clearance.
+
 After a reset the kinematic fields of ``data`` (xpos, geom_xpos, ...) still describe the previous pose until
 the next physics step recomputes them; everything the env reads (qpos, mocap poses, the bank's scan) is
 already the new episode's.
@@ -75,7 +79,8 @@ class EpisodeMetrics:
 
 @struct.dataclass
 class EnvState:
-    """One environment (add leading axes with vmap). Shapes for B beams, M movable obstacle slots."""
+    """One environment (add leading axes with vmap). Shapes for B beams, M obstacle slots (mocap bodies, or
+    world geoms where no variant moves them)."""
 
     data: mjx.Data
     goal: jax.Array
@@ -536,7 +541,8 @@ def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
         for ob, p in zip(slots, arrays["obstacles"][0], strict=True)
     )
     # Obstacles that are the same in every variant never move: world geoms, no mocap bodies (cheaper).
-    fixed = cfg.arena != "random" and len({id(lay) for lay in variants}) == 1
+    poses = arrays["obstacles"]
+    fixed = cfg.arena != "random" and (poses.shape[1] == 0 or float(np.ptp(poses, axis=0).max()) == 0.0)
     if fixed:
         for k in ("mocap_pos", "mocap_quat"):
             arrays[k] = arrays[k][:, :0]
