@@ -363,7 +363,9 @@ def test_sim_to_sim_script(exported):
         cwd=ROOT,
     )
     assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout.strip().splitlines()[-1])
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1, "stdout holds only the JSON line (library notices go to stderr)"
+    out = json.loads(lines[0])
     assert set(out) >= {"torch_success_rate", "jax_success_rate", "episodes"} and out["episodes"] == 2
     assert out["outcome_agreement"] == 1.0
 

@@ -4,9 +4,17 @@ See :mod:`darcjax.env.navigation` for the start bank and the auto-reset, :mod:`d
 the arenas.
 """
 
-from darcjax.env.layouts import ARENAS as LAYOUTS
-from darcjax.env.layouts import Layout, LayoutError
-from darcjax.env.navigation import EnvState, EpisodeMetrics, NavEnv, StartBank, make
+import contextlib
+import sys
+
+# mujoco-mjx announces its missing optional Warp backend on stdout; on stderr it leaves darcjax's stdout
+# (JSON lines of the benchmarks, tables) machine-readable.
+with contextlib.redirect_stdout(sys.stderr):
+    from mujoco import mjx  # noqa: F401
+
+from darcjax.env.layouts import ARENAS as LAYOUTS  # noqa: E402
+from darcjax.env.layouts import Layout, LayoutError  # noqa: E402
+from darcjax.env.navigation import EnvState, EpisodeMetrics, NavEnv, StartBank, make  # noqa: E402
 
 ARENAS = (*LAYOUTS, "random")
 """Names accepted by :func:`make`."""
