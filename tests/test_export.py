@@ -364,7 +364,7 @@ def test_sim_to_sim_script(exported):
     )
     assert r.returncode == 0, r.stderr
     lines = r.stdout.strip().splitlines()
-    assert len(lines) == 1, "stdout holds only the JSON line (library notices go to stderr)"
+    assert len(lines) == 1, "stdout holds only the JSON line (no library notices)"
     out = json.loads(lines[0])
     assert set(out) >= {"torch_success_rate", "jax_success_rate", "episodes"} and out["episodes"] == 2
     assert out["outcome_agreement"] == 1.0

@@ -5,11 +5,11 @@ the arenas.
 """
 
 import contextlib
-import sys
+import io
 
-# mujoco-mjx announces its missing optional Warp backend on stdout; on stderr it leaves darcjax's stdout
-# (JSON lines of the benchmarks, tables) machine-readable.
-with contextlib.redirect_stdout(sys.stderr):
+# darcjax uses MJX's JAX backend only. At import, mujoco-mjx prints on stdout that its optional Warp backend
+# is missing; kept out, so stdout stays machine-readable (benchmark JSON lines) and errors stay one line.
+with contextlib.redirect_stdout(io.StringIO()):
     from mujoco import mjx  # noqa: F401
 
 from darcjax.env.layouts import ARENAS as LAYOUTS  # noqa: E402
