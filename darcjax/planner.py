@@ -44,6 +44,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from darcjax.algo.pools import Transition
+from darcjax.env import grid as grid_lib
 from darcjax.env import robot as robot_lib
 from darcjax.env.layouts import Box, box_sdf, disc_sdf
 from darcjax.evaluation import Outcomes, empty_record, update_record
@@ -218,19 +219,7 @@ def cost_field(
         d = _down_pass(d.T, orient[2]).T
         return _down_pass(d.T[::-1], orient[3])[::-1].T
 
-    def cond(carry: tuple[jax.Array, jax.Array, jax.Array]) -> jax.Array:
-        _, changed, i = carry
-        return changed & (i < max_sweeps)
-
-    def body(carry: tuple[jax.Array, jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array, jax.Array]:
-        d, _, i = carry
-        new = round_(d)
-        # inf - inf would be NaN: compare only where the new value is finite.
-        dropped = jnp.isfinite(new) & ~(new >= d - tol)
-        return new, jnp.any(dropped), i + 1
-
-    d, _, _ = jax.lax.while_loop(cond, body, (d0, jnp.array(True), jnp.int32(0)))
-    return d
+    return grid_lib.relax(round_, d0, max_sweeps, tol)
 
 
 # --- the expert policy ------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ Cell (row, col) = (iy, ix) has its centre at ``origin + ((ix + 0.5) * resolution
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import jax
@@ -139,14 +140,25 @@ def distance_field_jax(
             d = jnp.minimum(d, jnp.where(ok, _shift(d, dr, dc, jnp.inf) + cost, inf))
         return d
 
+    return relax(sweep, d0, limit) * resolution
+
+
+def relax(
+    round_fn: Callable[[jax.Array], jax.Array], d0: jax.Array, max_rounds: int, tol: float = 0.0
+) -> jax.Array:
+    """Repeat ``round_fn`` (a relaxation that only lowers values) from ``d0`` until no value drops by more
+    than ``tol`` (tol 0: until nothing changes), at most ``max_rounds`` rounds; a ``lax.while_loop``."""
+
     def cond(carry: tuple[jax.Array, jax.Array, jax.Array]) -> jax.Array:
         _, changed, i = carry
-        return changed & (i < limit)
+        return changed & (i < max_rounds)
 
     def body(carry: tuple[jax.Array, jax.Array, jax.Array]) -> tuple[jax.Array, jax.Array, jax.Array]:
         d, _, i = carry
-        new = sweep(d)
-        return new, jnp.any(new != d), i + 1
+        new = round_fn(d)
+        # inf - inf would be NaN: compare only where the new value is finite.
+        dropped = jnp.isfinite(new) & ~(new >= d - tol)
+        return new, jnp.any(dropped), i + 1
 
-    d, _, _ = jax.lax.while_loop(cond, body, (d0, jnp.array(True), jnp.array(0)))
-    return d * resolution
+    d, _, _ = jax.lax.while_loop(cond, body, (d0, jnp.array(True), jnp.int32(0)))
+    return d
