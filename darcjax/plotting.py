@@ -139,13 +139,23 @@ def draw_state(ax: Axes, env: Any, state: Any) -> Axes:
 _OUTCOME_COLORS = {"success": "tab:blue", "collision": "tab:red", "timeout": "tab:orange"}
 
 
+def _figure_and_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Any, Axes]:
+    from matplotlib.figure import Figure
+
+    fig = ax.figure if ax is not None else Figure(figsize=figsize)
+    return fig, (ax if ax is not None else fig.add_subplot())
+
+
+def _save(fig: Any, path: str | None) -> Any:
+    if path:
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+    return fig
+
+
 def plot_trajectories(env: Any, outcomes: Any, path: str | None = None, ax: Axes | None = None) -> Any:
     """Draw the traced episodes of one seed's evaluation ``outcomes`` (:class:`darcjax.evaluation.Outcomes`,
     no seed axis) over ``env``'s arena, coloured by outcome; save to ``path`` if given. Returns the figure."""
-    from matplotlib.figure import Figure
-
-    fig = ax.figure if ax is not None else Figure(figsize=(10, 5))
-    ax = ax if ax is not None else fig.add_subplot()
+    fig, ax = _figure_and_axes(ax, (10, 5))
     draw_arena(ax, env)
     traj, goals = np.asarray(outcomes.trajectory), np.asarray(outcomes.goal)
     for i in range(traj.shape[1]):
@@ -155,9 +165,7 @@ def plot_trajectories(env: Any, outcomes: Any, path: str | None = None, ax: Axes
     for kind, color in _OUTCOME_COLORS.items():
         ax.plot([], [], color=color, label=kind)
     ax.legend(loc="upper right", fontsize=8)
-    if path:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
+    return _save(fig, path)
 
 
 def plot_curves(
@@ -185,22 +193,7 @@ def plot_curves(
         if len(seeds) > 1:
             ax.legend(fontsize=7)
     fig.tight_layout()
-    if path:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
-
-
-def _figure_and_axes(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Any, Axes]:
-    from matplotlib.figure import Figure
-
-    fig = ax.figure if ax is not None else Figure(figsize=figsize)
-    return fig, (ax if ax is not None else fig.add_subplot())
-
-
-def _save(fig: Any, path: str | None) -> Any:
-    if path:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
+    return _save(fig, path)
 
 
 def plot_arenas(
