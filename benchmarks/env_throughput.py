@@ -7,23 +7,28 @@ inside the scan); compile time is excluded (one warm-up call), results are block
 the env's B beams from every env's current pose, vmapped over envs, in a scan of the same length;
 ``physics_only`` runs the env's MJX physics (``env.substeps`` ``mjx.step`` calls per control period) on
 random (v, w) commands, so the full step's cost splits into physics, beams and the rest.
+``--compile-workers N`` compiles every batch size's three programs first, N at a time in threads, then times
+them one after another.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
 import mujoco
+from _compile import compile_all
 
 from darcjax.env import make
 
 
 def _timed(fn, *args, repeats: int = 3) -> float:
-    jax.block_until_ready(fn(*args))  # compile + warm up
+    jax.block_until_ready(fn(*args))  # warm up
     best = float("inf")
     for _ in range(repeats):
         t = time.perf_counter()
@@ -32,7 +37,8 @@ def _timed(fn, *args, repeats: int = 3) -> float:
     return best
 
 
-def bench(arena: str, num_envs: int, steps: int, overrides: dict) -> dict:
+def prepare(arena: str, num_envs: int, steps: int, overrides: dict) -> Callable[[], dict]:
+    """Build and compile one batch size's three programs; returns the function that times them."""
     env = make(arena, num_envs=num_envs, **overrides)
     state = jax.jit(env.reset_batch, static_argnums=1)(jax.random.key(0), num_envs)
     vstep = jax.vmap(env.step)
@@ -69,9 +75,18 @@ def bench(arena: str, num_envs: int, steps: int, overrides: dict) -> dict:
 
         return jax.lax.scan(body, data, jax.random.split(key, steps))[0]
 
-    t_env = _timed(rollout, state, jax.random.key(1))
-    t_beams = _timed(beams, state.data, state.data.qpos[:, :3])
-    t_physics = _timed(physics, state.data, jax.random.key(2))
+    programs = [
+        (rollout, (state, jax.random.key(1))),
+        (beams, (state.data, state.data.qpos[:, :3])),
+        (physics, (state.data, jax.random.key(2))),
+    ]
+    compiled = [(fn.lower(*a).compile(), a) for fn, a in programs]
+    return lambda: measure(env, arena, num_envs, steps, compiled)
+
+
+def measure(env, arena: str, num_envs: int, steps: int, compiled: list) -> dict:  # noqa: ANN001
+    """Time the compiled full step, beams and physics programs of one batch size; one JSON row."""
+    t_env, t_beams, t_physics = (_timed(fn, *a) for fn, a in compiled)
     return {
         "arena": arena,
         "num_envs": num_envs,
@@ -110,6 +125,12 @@ def main() -> None:
         default=None,
         help="env.obstacle_jitter in m (> 0 makes the obstacles mocap bodies that move per episode)",
     )
+    p.add_argument(
+        "--compile-workers",
+        type=int,
+        default=1,
+        help=f"threads compiling all batch sizes before any is timed (this machine: {os.cpu_count()} cores)",
+    )
     args = p.parse_args()
     overrides: dict = {}
     if args.contacts:
@@ -120,8 +141,14 @@ def main() -> None:
         overrides["substeps"] = args.substeps
     if args.obstacle_jitter is not None:
         overrides["obstacle_jitter"] = args.obstacle_jitter
-    for n in (int(x) for x in args.num_envs.split(",") if x):
-        print(json.dumps(bench(args.arena, n, args.steps, overrides)), flush=True)
+    sizes = [int(x) for x in args.num_envs.split(",") if x]
+    if args.compile_workers > 1:
+        thunks = [lambda n=n: prepare(args.arena, n, args.steps, overrides) for n in sizes]
+        timers = compile_all(thunks, args.compile_workers)
+    else:
+        timers = (prepare(args.arena, n, args.steps, overrides) for n in sizes)
+    for timer in timers:
+        print(json.dumps(timer()), flush=True)
 
 
 if __name__ == "__main__":

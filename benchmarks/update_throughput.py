@@ -7,16 +7,25 @@ each seed (one DARC / DA-DDPG update = one cross update of both pairs, 2 minibat
     python benchmarks/update_throughput.py                          # full sweep (for the GPU)
     python benchmarks/update_throughput.py --algos darc td3 --batch-sizes 256 --seeds 1 4 --updates 20
     python benchmarks/update_throughput.py --with-pools             # also sample from the pools each update
+    python benchmarks/update_throughput.py --compile-workers 16     # compile all cells side by side first
+
+Compilation is ahead of time and excluded from the rates; with ``--compile-workers`` above 1 every cell is
+compiled first, in parallel threads (``compile_s`` is then that cell's compile under contention), and the
+cells are then timed one after another.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+from _compile import compile_all
 
 from darcjax.algo import Transition, make_agent, pools
 from darcjax.config import AgentConfig, PoolsConfig
@@ -36,7 +45,10 @@ def random_transitions(key: jax.Array, shape: tuple[int, ...]) -> Transition:
     )
 
 
-def bench(algo: str, batch_size: int, seeds: int, updates: int, repeats: int, pool_capacity: int) -> dict:
+def prepare(
+    algo: str, batch_size: int, seeds: int, updates: int, repeats: int, pool_capacity: int
+) -> Callable[[], dict]:
+    """Build and compile one cell; returns the function that times it and gives its JSON row."""
     cfg = AgentConfig(algo=algo, batch_size=batch_size)
     agent = make_agent(cfg, OBS, ACT)
     key = jax.random.key(0)
@@ -74,6 +86,19 @@ def bench(algo: str, batch_size: int, seeds: int, updates: int, repeats: int, po
     t0 = time.perf_counter()
     compiled = run.lower(states, data, keys).compile()
     compile_s = time.perf_counter() - t0
+    meta = {"algo": algo, "batch_size": batch_size, "seeds": seeds}
+    return lambda: (
+        measure(compiled, (states, data, keys), meta, agent.minibatches, updates, repeats)
+        | {
+            "with_pools": bool(pool_capacity),
+            "compile_s": round(compile_s, 2),
+        }
+    )
+
+
+def measure(compiled: Any, args: tuple, meta: dict, minibatches: int, updates: int, repeats: int) -> dict:
+    """Best of ``repeats`` timed runs of a compiled ``updates``-long scan, after one warm-up run."""
+    states, data, keys = args
     states, losses = compiled(states, data, keys)  # warm-up run
     jax.block_until_ready((states, losses))
     times = []
@@ -82,22 +107,18 @@ def bench(algo: str, batch_size: int, seeds: int, updates: int, repeats: int, po
         states, losses = compiled(states, data, keys)
         jax.block_until_ready((states, losses))
         times.append(time.perf_counter() - t0)
-    best = min(times)
-    ups = updates / best
+    ups = updates / min(times)
+    seeds, batch_size = meta["seeds"], meta["batch_size"]
     device = jax.devices()[0]
     return {
-        "algo": algo,
-        "batch_size": batch_size,
-        "seeds": seeds,
+        **meta,
         "device": f"{device.platform}:{device.device_kind}",
         "updates_per_s": round(ups, 2),
         "seed_updates_per_s": round(ups * seeds, 2),
-        "samples_per_s": round(ups * seeds * agent.minibatches * batch_size, 1),
-        "minibatches": agent.minibatches,
+        "samples_per_s": round(ups * seeds * minibatches * batch_size, 1),
+        "minibatches": minibatches,
         "updates": updates,
         "repeats": repeats,
-        "with_pools": bool(pool_capacity),
-        "compile_s": round(compile_s, 2),
         "finite": bool(jnp.all(jnp.isfinite(losses))),
     }
 
@@ -117,19 +138,27 @@ def main() -> None:
     parser.add_argument(
         "--pool-capacity", type=int, default=100_000, help="ordinary rows per seed (--with-pools)"
     )
+    parser.add_argument(
+        "--compile-workers",
+        type=int,
+        default=1,
+        help=f"threads compiling the cells before any is timed (1: compile each just before timing it; "
+        f"this machine has {os.cpu_count()} cores)",
+    )
     args = parser.parse_args()
-    for algo in args.algos:
-        for batch_size in args.batch_sizes:
-            for seeds in args.seeds:
-                row = bench(
-                    algo,
-                    batch_size,
-                    seeds,
-                    args.updates,
-                    args.repeats,
-                    args.pool_capacity if args.with_pools else 0,
-                )
-                print(json.dumps(row), flush=True)
+    pool_capacity = args.pool_capacity if args.with_pools else 0
+    cells = [
+        (algo, batch_size, seeds, args.updates, args.repeats, pool_capacity)
+        for algo in args.algos
+        for batch_size in args.batch_sizes
+        for seeds in args.seeds
+    ]
+    if args.compile_workers > 1:
+        timers = compile_all([lambda c=c: prepare(*c) for c in cells], args.compile_workers)
+    else:
+        timers = (prepare(*c) for c in cells)  # lazily: one cell in memory at a time
+    for timer in timers:
+        print(json.dumps(timer()), flush=True)
 
 
 if __name__ == "__main__":

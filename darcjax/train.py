@@ -176,10 +176,12 @@ def run(
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
-    if resume:
-        step = ckpt.latest()
-        if step is None:
-            raise FileNotFoundError(f"{run_dir} has no complete checkpoint to resume from")
+    step = ckpt.latest() if resume else None
+    if resume and step is None:
+        # Stopped before its first checkpoint (during compile, say): nothing to continue, so begin again.
+        log(f"{run_dir} has no checkpoint yet: starting it from the beginning with its saved config")
+        runlog.truncate(-1)
+    if step is not None:
         meta = ckpt.meta(step)
         try:
             tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
@@ -382,8 +384,6 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
         except ConfigError as e:
             p.error(str(e))
         seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
-        if Checkpoints(run_dir, cfg.train.keep_checkpoints).latest() is None:
-            p.error(f"--resume {run_dir}: no complete checkpoint to resume from")
         return cfg, run_dir, seeds, True
     path = Path(a.config) if a.config else cfglib.builtin_config_path("quick")
     try:
@@ -424,6 +424,12 @@ def main(argv: list[str] | None = None) -> int:
     except ResumeError as e:
         print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # before the first chunk (set-up or compile): no state worth saving yet
+        print(
+            f"\ninterrupted before training began; python -m darcjax.train --resume {run_dir} starts it again",
+            file=sys.stderr,
+        )
+        return 130
     return 130 if result.interrupted else 0
 
 

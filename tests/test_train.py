@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from darcjax import config as cfglib
+from darcjax import train
 from darcjax.runlog import read_metrics
 from darcjax.train import run
 
@@ -115,6 +116,17 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, reference_run):
     a = json.loads((ref_dir / "eval.json").read_text())["final"]
     b = json.loads((d / "eval.json").read_text())["final"]
     assert a == b
+
+
+def test_resume_of_a_run_stopped_before_its_first_checkpoint_starts_it_over(tmp_path, reference_run):
+    # What Ctrl-C during the compile leaves: the run folder, its config and no checkpoint.
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    d.mkdir()
+    cfglib.dump(tiny(), d / "config.yaml")
+    (d / "run.json").write_text(json.dumps({"seeds": 1}))
+    assert train.main(["--resume", str(d)]) == 0
+    _same_rows(_rows(ref_dir), _rows(d))
 
 
 def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
