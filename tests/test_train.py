@@ -311,8 +311,6 @@ def test_evaluate_cli_writes_the_protocol_json_and_a_plot(tmp_path, reference_ru
 
 
 def test_resume_from_a_checkpoint_of_another_shape_is_refused_clearly(tmp_path):
-    from darcjax import train
-
     d = tmp_path / "r"
     run(tiny(), d, progress=False, log=lambda *_: None, stop_after_chunks=1)
     # the same folder, but its config now asks for wider networks than the checkpoint holds
