@@ -64,7 +64,7 @@ def prepare(arena: str, num_envs: int, steps: int, overrides: dict) -> Callable[
 
         return jax.lax.scan(body, pose, None, length=steps)[0]
 
-    vphysics = jax.vmap(env._physics)
+    vphysics = jax.vmap(env.physics)
 
     @jax.jit
     def physics(data, key):

@@ -395,9 +395,10 @@ class NavEnv:
             time=pick(jnp.zeros_like(data.time), data.time),
         )
 
-    def _physics(self, data: mjx.Data, command: jax.Array) -> mjx.Data:
-        """``env.substeps`` MJX steps; the world-frame velocity targets follow the current yaw at each
-        substep."""
+    def physics(self, data: mjx.Data, command: jax.Array) -> mjx.Data:
+        """One control period of physics: ``env.substeps`` MJX steps driving the base at ``command`` =
+        (v m/s, w rad/s), shape (2,); the world-frame velocity targets follow the current yaw at each
+        substep. No lidar, reward or reset (``step`` adds those)."""
 
         def substep(_: int, d: mjx.Data) -> mjx.Data:
             yaw = d.qpos[2]
@@ -440,7 +441,7 @@ class NavEnv:
         c, rc = self.config, self.reward_config
         key, k_noise, k_reset = jax.random.split(state.key, 3)
         cmd = robot_lib.command(action, state.prev_command, self.robot, c)
-        data = self._physics(state.data, cmd)
+        data = self.physics(state.data, cmd)
         pose = data.qpos[:3]
         ranges = lidar.add_noise(
             self.scan(data, pose), k_noise, c.lidar_noise, c.lidar_min_range, c.lidar_max_range
