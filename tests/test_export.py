@@ -9,6 +9,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from tiny import TINY as TINY_RUN
 
 from darcjax import __version__
 from darcjax import config as cfglib
@@ -21,23 +22,7 @@ from darcjax.train import run
 ROOT = Path(__file__).parent.parent
 N_OBS = 4096
 SMALL = {"actor_hidden": [32, 32], "critic_hidden": [32, 32, 32]}
-TINY = [  # as tests/test_train.py, shorter
-    "env.arena=open",
-    "env.num_envs=4",
-    "env.max_steps=40",
-    "agent.actor_hidden=[16, 16]",
-    "agent.critic_hidden=[16, 16]",
-    "agent.batch_size=16",
-    "pools.ordinary_capacity=2000",
-    "pools.excellent_capacity=500",
-    "train.warmup_transitions=64",
-    "train.chunk_iterations=5",
-    "train.total_env_steps=40",
-    "train.eval_every=40",
-    "train.eval_envs=4",
-    "train.eval_episodes=4",
-    "train.checkpoint_every=20",
-]
+TINY = [*TINY_RUN, "train.total_env_steps=40"]  # half the run of tests/test_train.py
 
 
 def random_obs(n=N_OBS, seed=0):

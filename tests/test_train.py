@@ -11,6 +11,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from tiny import TINY
 
 from darcjax import config as cfglib
 from darcjax import train
@@ -18,26 +19,6 @@ from darcjax.runlog import read_metrics
 from darcjax.train import run
 
 ROOT = Path(__file__).parent.parent
-TINY = [
-    "env.arena=open",
-    "env.num_envs=4",
-    "env.max_steps=40",
-    "agent.actor_hidden=[16, 16]",
-    "agent.critic_hidden=[16, 16]",
-    "agent.batch_size=16",
-    "pools.ordinary_capacity=2000",
-    "pools.excellent_capacity=500",
-    "pools.repartition_every=4",
-    "train.warmup_transitions=64",
-    "train.updates_per_iteration=1",
-    "train.chunk_iterations=5",
-    "train.total_env_steps=80",
-    "train.eval_every=40",
-    "train.eval_envs=4",
-    "train.eval_episodes=4",
-    "train.checkpoint_every=20",
-    "train.keep_checkpoints=10",
-]
 DETERMINISTIC = ("wall_s", "env_steps_per_s")
 
 
