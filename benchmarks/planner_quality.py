@@ -24,7 +24,7 @@ import numpy as np
 import darcjax
 from darcjax import config as cfglib
 from darcjax import env as envlib
-from darcjax.planner import PlannerConfig, make_planner, make_planner_rollout
+from darcjax.planner import make_planner, make_planner_rollout
 
 
 def bench(
@@ -32,7 +32,7 @@ def bench(
 ) -> dict:
     overrides = {} if max_steps is None else {"max_steps": max_steps}
     env = envlib.make(arena, cfg.env, cfg.reward, **overrides)
-    planner = make_planner(env, PlannerConfig())
+    planner = make_planner(env, cfg.planner)
     rollout = jax.jit(make_planner_rollout(env, planner, num_envs))
     rounds = math.ceil(episodes / num_envs)
     t0 = time.perf_counter()
@@ -65,7 +65,7 @@ def bench(
         "device": str(jax.devices()[0].device_kind),
         "platform": jax.default_backend(),
         "versions": {"darcjax": darcjax.__version__, "jax": jax.__version__, "mujoco": mujoco.__version__},
-        "planner": PlannerConfig().to_dict(),
+        "planner": cfg.planner.to_dict(),
     }
 
 

@@ -34,6 +34,13 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list
     """Validate the whole command line before anything heavy runs; exits 2 with one line on bad input."""
     p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument("--config", required=True, help="YAML config whose env/reward the demonstrations match")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override a config field (planner.* tunes the expert)",
+    )
     p.add_argument("--transitions", type=int, required=True, help="transitions to record (total)")
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument("--successful-only", action="store_true", help="keep only episodes that reached the goal")
@@ -46,7 +53,7 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
     a = p.parse_args(argv)
     try:
-        cfg = cfglib.load(a.config)
+        cfg = cfglib.load(a.config, a.set)
     except ConfigError as e:
         p.error(str(e))
     if a.transitions < 1:

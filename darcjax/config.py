@@ -1,8 +1,9 @@
 """Typed, frozen, validated configuration.
 
-A run is described by one :class:`Config` with five sections (``env``, ``reward``, ``agent``, ``pools``,
-``train``). Config files under ``configs/`` are YAML mappings of the same shape. Every field is checked on load;
-an error names the field, the bad value and what is allowed. Unknown keys are errors.
+A run is described by one :class:`Config` with six sections (``env``, ``reward``, ``agent``, ``pools``,
+``train``, and ``planner`` for the demonstration expert). Config files under ``configs/`` are YAML mappings
+of the same shape. Every field is checked on load; an error names the field, the bad value and what is
+allowed. Unknown keys are errors.
 
 Units: metres, seconds, radians, rad/s, environment steps.
 """
@@ -218,12 +219,68 @@ class TrainConfig(_Section):
     """Pools bigger than this are left out of checkpoints and refilled on resume."""
 
 
+class PlannerConfig(_Section):
+    """The demonstration expert (:mod:`darcjax.planner`, ``python -m darcjax.collect``): metres, seconds,
+    radians. The defaults are the setting ``benchmarks/planner_quality.py`` reports; none depends on the
+    arena. The learner never reads this section."""
+
+    resolution: Positive = 0.1
+    """Planner grid cell size (m)."""
+    lethal_clearance: NonNegative = 0.1
+    """Cells whose centre is closer than this to a surface are walls for the planner (m)."""
+    inflation_margin: NonNegative = 0.25
+    """Inflation radius = robot hull radius + this (m); cells inside it cost more."""
+    inflation_cost: NonNegative = 10.0
+    """Extra cost factor of a cell at the env's collision distance (quadratic ramp from the inflation radius)."""
+    max_sweeps: PositiveInt = 64
+    """Cap on rounds of the four sweeping passes (each round settles paths with a few direction changes)."""
+    lookahead: Positive = 0.8
+    """Distance (m) down the field of the point the controller steers at, in the open; it shrinks linearly
+    with the clearance below ``slow_clearance`` (to ``min_lookahead`` at the collision distance), so the
+    chord to the point does not cut corners where the field bends around an obstacle."""
+    min_lookahead: Positive = 0.2
+    """Look-ahead distance (m) at the collision distance."""
+    heading_gain: Positive = 1.5
+    """Turn rate (rad/s) per radian of heading error."""
+    turn_margin: Annotated[float, Field(gt=0, le=1)] = 0.95
+    """The turn rate stays below ``turn_margin * reward.turn_sharp_from`` (and the action's angular range)."""
+    turn_in_place_angle: Positive = 0.9
+    """Heading error (rad) at and above which the robot turns in place; speed ramps down linearly to it."""
+    slow_clearance: Positive = 0.4
+    """Full speed at or beyond this clearance (m); below it speed ramps down toward ``min_speed_fraction``."""
+    min_speed_fraction: Annotated[float, Field(gt=0, le=1)] = 0.3
+    """Speed fraction at the collision distance."""
+    safety_margin: NonNegative = 0.03
+    """Forward motion stops if the predicted clearance after ``safety_horizon`` falls below
+    collision distance + this (m) and is shrinking."""
+    safety_horizon: NonNegative = 0.2
+    """Seconds of constant-command motion the safety check predicts."""
+    stuck_steps: PositiveInt = 30
+    """Steps without ``stuck_progress`` of field decrease that trigger recovery."""
+    stuck_progress: NonNegative = 0.05
+    """Decrease (m of field) that counts as progress."""
+    recovery_steps: Annotated[int, Field(ge=0)] = 15
+    """Steps of turning in place toward the descent direction once stuck."""
+
+    @model_validator(mode="after")
+    def _lookahead_order(self) -> PlannerConfig:
+        if self.min_lookahead > self.lookahead:
+            raise ValueError(
+                f"min_lookahead ({self.min_lookahead}) must not exceed lookahead ({self.lookahead}) (m)"
+            )
+        return self
+
+    def to_dict(self) -> dict[str, float]:
+        return self.model_dump()
+
+
 class Config(_Section):
     env: EnvConfig = EnvConfig()
     reward: RewardConfig = RewardConfig()
     agent: AgentConfig = AgentConfig()
     pools: PoolsConfig = PoolsConfig()
     train: TrainConfig = TrainConfig()
+    planner: PlannerConfig = PlannerConfig()
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (tuples as lists) suitable for YAML."""

@@ -348,7 +348,7 @@ def collect(
     seed = config.train.seed if seed is None else seed
     arenas = list(arenas) if arenas else [config.env.arena]
     n_envs = num_envs or config.env.num_envs
-    pcfg = planner or PlannerConfig()
+    pcfg = planner or config.planner
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ARRAYS}
     stats = []
     for ai, (arena, want) in enumerate(zip(arenas, _split(transitions, len(arenas)), strict=True)):

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import jax
@@ -44,6 +44,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from darcjax.algo.pools import Transition
+from darcjax.config import PlannerConfig
 from darcjax.env import grid as grid_lib
 from darcjax.env import robot as robot_lib
 from darcjax.env.layouts import Box, box_sdf, disc_sdf
@@ -52,64 +53,6 @@ from darcjax.evaluation import Outcomes, empty_record, update_record
 _SQRT2 = math.sqrt(2.0)
 # 8 neighbours (drow, dcol) for the descent.
 _NEIGHBOURS = ((0, 1), (0, -1), (1, 0), (-1, 0), (1, 1), (1, -1), (-1, 1), (-1, -1))
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """Constants of the expert (metres, seconds, radians). The defaults are the tuned setting reported by
-    ``benchmarks/planner_quality.py``; none depends on the arena."""
-
-    resolution: float = 0.1
-    """Planner grid cell size (m)."""
-    lethal_clearance: float = 0.1
-    """Cells whose centre is closer than this to a surface are walls for the planner (m)."""
-    inflation_margin: float = 0.25
-    """Inflation radius = robot hull radius + this (m); cells inside it cost more."""
-    inflation_cost: float = 10.0
-    """Extra cost factor of a cell at the env's collision distance (quadratic ramp from the inflation radius)."""
-    max_sweeps: int = 64
-    """Cap on rounds of the four sweeping passes (each round settles paths with a few direction changes)."""
-    lookahead: float = 0.8
-    """Distance (m) down the field of the point the controller steers at, in the open; it shrinks linearly
-    with the clearance below ``slow_clearance`` (to ``min_lookahead`` at the collision distance), so the
-    chord to the point does not cut corners where the field bends around an obstacle."""
-    min_lookahead: float = 0.2
-    """Look-ahead distance (m) at the collision distance."""
-    heading_gain: float = 1.5
-    """Turn rate (rad/s) per radian of heading error."""
-    turn_margin: float = 0.95
-    """The turn rate stays below ``turn_margin * reward.turn_sharp_from`` (and the action's angular range)."""
-    turn_in_place_angle: float = 0.9
-    """Heading error (rad) at and above which the robot turns in place; speed ramps down linearly to it."""
-    slow_clearance: float = 0.4
-    """Full speed at or beyond this clearance (m); below it speed ramps down toward ``min_speed_fraction``."""
-    min_speed_fraction: float = 0.3
-    """Speed fraction at the collision distance."""
-    safety_margin: float = 0.03
-    """Forward motion stops if the predicted clearance after ``safety_horizon`` falls below
-    collision distance + this (m) and is shrinking."""
-    safety_horizon: float = 0.2
-    """Seconds of constant-command motion the safety check predicts."""
-    stuck_steps: int = 30
-    """Steps without ``stuck_progress`` of field decrease that trigger recovery."""
-    stuck_progress: float = 0.05
-    """Decrease (m of field) that counts as progress."""
-    recovery_steps: int = 15
-    """Steps of turning in place toward the descent direction once stuck."""
-
-    def __post_init__(self) -> None:
-        for name in ("resolution", "lookahead", "heading_gain", "turn_margin", "turn_in_place_angle"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"PlannerConfig.{name} must be positive (got {getattr(self, name)})")
-        if not 0 < self.min_speed_fraction <= 1:
-            raise ValueError(
-                f"PlannerConfig.min_speed_fraction must be in (0, 1] (got {self.min_speed_fraction})"
-            )
-        if self.max_sweeps < 1 or self.stuck_steps < 1 or self.recovery_steps < 0:
-            raise ValueError("PlannerConfig.max_sweeps and stuck_steps must be >= 1, recovery_steps >= 0")
-
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
 
 
 # --- the weighted distance field --------------------------------------------------------------------------

@@ -184,7 +184,8 @@ def test_cli_records_the_same_file_as_the_api(demos, tmp_path, capsys):
         (["--out", "x.txt"], "must end in .npz"),
         (["--config", "missing.yaml"], "config file not found"),
         (["--transitions", "ten"], "invalid int value"),
-        (["--set"], "unrecognized arguments"),
+        (["--set", "planner.resolution=0"], "planner.resolution: Input should be greater than 0"),
+        (["--set", "planner.speed=1"], "planner.speed: unknown key"),
     ],
 )
 def test_cli_bad_input_exits_2_with_one_line(args, says, tmp_path, capsys):
@@ -202,6 +203,17 @@ def test_cli_bad_input_exits_2_with_one_line(args, says, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert says in err and len(err.splitlines()) == 1
     assert not (tmp_path / "d.npz").exists()
+
+
+def test_the_configs_planner_section_drives_the_expert(cfg, demos):
+    tuned = cfg.replace(planner={"heading_gain": 0.5})
+    other = dm.collect(tuned, STEPS, seed=SEED, max_episode_steps=STEPS, num_envs=N_ENVS, log=lambda _: None)
+    assert other.metadata["planner"]["heading_gain"] == 0.5
+    assert demos.metadata["planner"] == cfg.planner.to_dict()
+    # same tasks (seed), another turn gain: the first episode's observations agree, its commands do not
+    a, b = other.transitions, demos.transitions
+    np.testing.assert_array_equal(a.obs[0], b.obs[0])
+    assert not np.allclose(a.action, b.action[:STEPS])
 
 
 def test_cli_refuses_to_overwrite(tmp_path, capsys):
