@@ -3,12 +3,12 @@
     python benchmarks/env_throughput.py --arena corridor_3m --num-envs 1,64,1024,4096 --steps 100
 
 One JSON line per batch size. Steps run as a jitted ``lax.scan`` of the vmapped step (random actions drawn
-inside the scan); compile time is excluded (one warm-up call), results are blocked on. ``beams_only`` casts
-the env's B beams from every env's current pose, vmapped over envs, in a scan of the same length;
-``physics_only`` runs the env's MJX physics (``env.substeps`` ``mjx.step`` calls per control period) on
+inside the scan), compiled ahead of time and run once untimed before the best of three timed runs; results
+are blocked on. ``beams_only`` casts the env's B beams from every env's current pose, vmapped over envs, in
+a scan of the same length; ``physics_only`` runs the env's MJX physics (``env.substeps`` ``mjx.step`` calls per control period) on
 random (v, w) commands, so the full step's cost splits into physics, beams and the rest.
 ``--compile-workers N`` compiles every batch size's three programs first, N at a time in threads, then times
-them one after another.
+them one after another (all batch sizes' states then stay in memory; see ``_compile.py``).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import json
 import os
 import time
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -25,6 +26,7 @@ import mujoco
 from _compile import compile_all
 
 from darcjax.env import make
+from darcjax.env.navigation import NavEnv
 
 
 def _timed(fn, *args, repeats: int = 3) -> float:
@@ -84,7 +86,7 @@ def prepare(arena: str, num_envs: int, steps: int, overrides: dict) -> Callable[
     return lambda: measure(env, arena, num_envs, steps, compiled)
 
 
-def measure(env, arena: str, num_envs: int, steps: int, compiled: list) -> dict:  # noqa: ANN001
+def measure(env: NavEnv, arena: str, num_envs: int, steps: int, compiled: list[tuple[Any, tuple]]) -> dict:
     """Time the compiled full step, beams and physics programs of one batch size; one JSON row."""
     t_env, t_beams, t_physics = (_timed(fn, *a) for fn, a in compiled)
     return {
@@ -144,11 +146,11 @@ def main() -> None:
     sizes = [int(x) for x in args.num_envs.split(",") if x]
     if args.compile_workers > 1:
         thunks = [lambda n=n: prepare(args.arena, n, args.steps, overrides) for n in sizes]
-        timers = compile_all(thunks, args.compile_workers)
+        for timer in compile_all(thunks, args.compile_workers):
+            print(json.dumps(timer()), flush=True)
     else:
-        timers = (prepare(args.arena, n, args.steps, overrides) for n in sizes)
-    for timer in timers:
-        print(json.dumps(timer()), flush=True)
+        for n in sizes:  # one batch size's buffers in memory at a time
+            print(json.dumps(prepare(args.arena, n, args.steps, overrides)()), flush=True)
 
 
 if __name__ == "__main__":

@@ -5,8 +5,9 @@
 One JSON line per arena: arena, episodes, success_rate, collision_rate, timeout_rate, mean_path_length_m
 (successful episodes), mean_shortest_path_m (the grid shortest path to the goal disc of the same episodes),
 path_ratio (their ratio), max_steps, wall_s, device, versions. The env is the training setting of
-``--config`` (default: the shipped corridor_3m.yaml, angular range 0.6 rad/s) with its arena replaced; tasks
-are the env's own start/goal bank draws. ``--max-steps`` overrides env.max_steps (the maze's longest grid
+``--config`` (default: the shipped corridor_3m.yaml, angular range 0.6 rad/s) with its arena replaced, and
+the expert is that config's ``planner`` section (``--set planner.field=value`` to try another); tasks are
+the env's own start/goal bank draws. ``--max-steps`` overrides env.max_steps (the maze's longest grid
 paths, ~40 m, need more than 1000 steps at 0.26 m/s).
 """
 
@@ -80,10 +81,13 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--num-envs", type=int, default=500, help="environments per episode-synchronous round")
     p.add_argument("--config", default=str(cfglib.builtin_config_path("corridor_3m")))
+    p.add_argument(
+        "--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override a field"
+    )
     p.add_argument("--max-steps", type=int, default=None, help="override env.max_steps")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
-    cfg = cfglib.load(a.config)
+    cfg = cfglib.load(a.config, a.set)
     arenas = [x for item in a.arena for x in item.split(",") if x]
     for arena in arenas:
         print(

@@ -154,11 +154,11 @@ def main() -> None:
         for seeds in args.seeds
     ]
     if args.compile_workers > 1:
-        timers = compile_all([lambda c=c: prepare(*c) for c in cells], args.compile_workers)
+        for timer in compile_all([lambda c=c: prepare(*c) for c in cells], args.compile_workers):
+            print(json.dumps(timer()), flush=True)
     else:
-        timers = (prepare(*c) for c in cells)  # lazily: one cell in memory at a time
-    for timer in timers:
-        print(json.dumps(timer()), flush=True)
+        for c in cells:  # one cell's buffers in memory at a time
+            print(json.dumps(prepare(*c)()), flush=True)
 
 
 if __name__ == "__main__":

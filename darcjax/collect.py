@@ -1,10 +1,11 @@
 """``python -m darcjax.collect``: record expert demonstrations for a config's training setting.
 
     python -m darcjax.collect --config configs/NAME.yaml --transitions 2000 --out demos/NAME.npz
-                              [--successful-only] [--max-episode-steps N] [--arenas a,b] [--seed S]
-                              [--num-envs B] [--force]
+                              [--set section.field=value ...] [--successful-only] [--max-episode-steps N]
+                              [--arenas a,b] [--seed S] [--num-envs B] [--force]
 
-The expert (darcjax.planner) drives the config's env (its observations, noise, rewards, termination) and the
+The expert (darcjax.planner, tuned by the config's ``planner`` section) drives the config's env (its
+observations, noise, rewards, termination) and the
 learner's transitions are written with metadata (see darcjax.demonstrations). Prints the planner's success
 rate per arena and the distribution of the kept rewards. Exit status: 0 done, 2 bad input (nothing written),
 1 not enough transitions (e.g. --successful-only with a planner that never succeeds).
@@ -33,7 +34,11 @@ class _Parser(argparse.ArgumentParser):
 def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list[str]]:
     """Validate the whole command line before anything heavy runs; exits 2 with one line on bad input."""
     p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0])
-    p.add_argument("--config", required=True, help="YAML config whose env/reward the demonstrations match")
+    p.add_argument(
+        "--config",
+        required=True,
+        help="YAML config whose env/reward the demonstrations match; its planner section tunes the expert",
+    )
     p.add_argument(
         "--set",
         action="append",

@@ -266,11 +266,13 @@ class PlannerConfig(_Section):
     def _lookahead_order(self) -> PlannerConfig:
         if self.min_lookahead > self.lookahead:
             raise ValueError(
-                f"min_lookahead ({self.min_lookahead}) must not exceed lookahead ({self.lookahead}) (m)"
+                f"planner.min_lookahead ({self.min_lookahead}) must not exceed planner.lookahead "
+                f"({self.lookahead}) (m)"
             )
         return self
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float | int]:
+        """The constants by name (what a demonstration file records as its expert)."""
         return self.model_dump()
 
 

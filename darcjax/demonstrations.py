@@ -341,8 +341,9 @@ def collect(
 ) -> Demonstrations:
     """Record ``transitions`` expert transitions in ``config``'s training env, split evenly over ``arenas``
     (default: the config's arena). Whole episodes (all, or only successful ones) are kept in order; the last
-    one is cut at the total. ``num_envs`` environments per round (default ``env.num_envs``); raises
-    RuntimeError if ``max_rounds`` rounds of an arena do not yield enough."""
+    one is cut at the total. ``num_envs`` environments per round (default ``env.num_envs``); ``planner``
+    replaces the config's ``planner`` section. Raises RuntimeError if ``max_rounds`` rounds of an arena do not
+    yield enough."""
     if transitions < 1:
         raise ValueError(f"transitions must be at least 1 (got {transitions})")
     seed = config.train.seed if seed is None else seed

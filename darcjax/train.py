@@ -6,7 +6,8 @@
 With no arguments it runs the shipped ``quick.yaml`` into ``runs/quick-<time>``. The run folder receives
 ``config.yaml``, ``run.json``, ``metrics.csv``, TensorBoard events under ``tb/``, orbax checkpoints under
 ``checkpoints/`` and ``best/``, and ``eval.json`` at the end. Exit status: 0 done, 2 bad input (nothing
-written), 3 stopped on a non-finite value, 130 interrupted (a checkpoint was written first).
+written), 3 stopped on a non-finite value, 130 interrupted (during training a checkpoint is written first;
+``--resume`` of a run stopped before its first checkpoint starts it over).
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -140,7 +142,8 @@ def run(
     log: Any = print,
     stop_after_chunks: int | None = None,
 ) -> RunResult:
-    """Train ``config`` with ``seeds`` vmapped seeds into ``run_dir`` (created; or continued with ``resume``).
+    """Train ``config`` with ``seeds`` vmapped seeds into ``run_dir`` (created; or, with ``resume``, continued
+    from its last checkpoint, or begun again from its saved config where it has none).
 
     ``stop_after_chunks`` ends the loop early after that many chunks in this call (tests use it to simulate an
     interruption); the run can then be resumed.
@@ -167,6 +170,12 @@ def run(
     if not with_pools:
         log(f"pools ({pool_mb:.0f} MB) exceed train.checkpoint_pools_max_mb; checkpoints leave them out")
 
+    if resume and _latest_checkpoint(run_dir, tc.keep_checkpoints) is None:
+        # Stopped before its first checkpoint (during the compile, say): nothing to continue, so the
+        # earlier attempt's log, events and best policy go and the run begins again from its config.
+        log(f"{run_dir} has no checkpoint yet: starting it from the beginning with its saved config")
+        _clear_attempt(run_dir)
+        resume = False
     ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
     runlog = RunLog(run_dir)
     keys = seed_keys(tc.seed, seeds)
@@ -176,12 +185,8 @@ def run(
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
-    step = ckpt.latest() if resume else None
-    if resume and step is None:
-        # Stopped before its first checkpoint (during compile, say): nothing to continue, so begin again.
-        log(f"{run_dir} has no checkpoint yet: starting it from the beginning with its saved config")
-        runlog.truncate(-1)
-    if step is not None:
+    if resume:
+        step = ckpt.latest()
         meta = ckpt.meta(step)
         try:
             tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
@@ -349,6 +354,22 @@ def run(
     return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
 
 
+def _latest_checkpoint(run_dir: Path, keep: int) -> int | None:
+    ckpt = Checkpoints(run_dir, keep)
+    try:
+        return ckpt.latest()
+    finally:
+        ckpt.close()
+
+
+def _clear_attempt(run_dir: Path) -> None:
+    """Remove what a run wrote besides its config (``config.yaml``, ``run.json`` stay)."""
+    for name in ("checkpoints", "best", "tb"):
+        shutil.rmtree(run_dir / name, ignore_errors=True)
+    for name in ("metrics.csv", "eval.json"):
+        (run_dir / name).unlink(missing_ok=True)
+
+
 def _stat_names(stats: Any) -> list[str]:
     paths = jax.tree_util.tree_flatten_with_path(stats)[0]
     return [jax.tree_util.keystr(p).strip(".[]'") for p, _ in paths]
@@ -369,7 +390,10 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     )
     p.add_argument("--seeds", type=int, default=None, help="independent seeds trained in one program")
     p.add_argument("--out", help="new run folder (default runs/<config>-<time>)")
-    p.add_argument("--resume", help="continue the run in this folder from its last checkpoint")
+    p.add_argument(
+        "--resume",
+        help="continue the run in this folder from its last checkpoint (start it over if it has none)",
+    )
     a = p.parse_args(argv)
     if a.resume:
         if a.config or a.set or a.out or a.seeds:
@@ -383,6 +407,8 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
             cfg = cfglib.load(run_dir / "config.yaml")
         except ConfigError as e:
             p.error(str(e))
+        if not (run_dir / "run.json").is_file():
+            p.error(f"--resume {run_dir}: run.json is missing (the run stopped while it was being created)")
         seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
         return cfg, run_dir, seeds, True
     path = Path(a.config) if a.config else cfglib.builtin_config_path("quick")
@@ -424,9 +450,10 @@ def main(argv: list[str] | None = None) -> int:
     except ResumeError as e:
         print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:  # before the first chunk (set-up or compile): no state worth saving yet
+    except KeyboardInterrupt:  # outside the chunk loop (set-up, compile, final evaluation): nothing saved now
         print(
-            f"\ninterrupted before training began; python -m darcjax.train --resume {run_dir} starts it again",
+            f"interrupted; python -m darcjax.train --resume {run_dir} continues from its last checkpoint "
+            "(or starts over if none was written)",
             file=sys.stderr,
         )
         return 130

@@ -56,7 +56,10 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
         ("agent.critic_hidden=[64]", r"needs at least two layers"),
         ("planner.resolution=0", r"planner\.resolution: Input should be greater than 0 \(got 0\)"),
         ("planner.turn_margin=1.2", r"planner\.turn_margin: Input should be less than or equal to 1"),
-        ("planner.min_lookahead=2.0", r"min_lookahead \(2.0\) must not exceed lookahead \(0.8\)"),
+        (
+            "planner.min_lookahead=2.0",
+            r"planner\.min_lookahead \(2.0\) must not exceed planner\.lookahead \(0.8\)",
+        ),
         ("planner.recovery_steps=-1", r"planner\.recovery_steps: Input should be greater than or equal to 0"),
     ],
 )

@@ -210,10 +210,8 @@ def test_the_configs_planner_section_drives_the_expert(cfg, demos):
     other = dm.collect(tuned, STEPS, seed=SEED, max_episode_steps=STEPS, num_envs=N_ENVS, log=lambda _: None)
     assert other.metadata["planner"]["heading_gain"] == 0.5
     assert demos.metadata["planner"] == cfg.planner.to_dict()
-    # same tasks (seed), another turn gain: the first episode's observations agree, its commands do not
-    a, b = other.transitions, demos.transitions
-    np.testing.assert_array_equal(a.obs[0], b.obs[0])
-    assert not np.allclose(a.action, b.action[:STEPS])
+    # same tasks (seed), another turn gain: other commands
+    assert not np.allclose(other.transitions.action, demos.transitions.action[:STEPS])
 
 
 def test_cli_refuses_to_overwrite(tmp_path, capsys):

@@ -9,7 +9,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from tiny import TINY as TINY_RUN
+from _tiny import TINY as TINY_RUN
 
 from darcjax import __version__
 from darcjax import config as cfglib

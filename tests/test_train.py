@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -11,7 +12,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
-from tiny import TINY
+from _tiny import TINY
 
 from darcjax import config as cfglib
 from darcjax import train
@@ -100,14 +101,29 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, reference_run):
 
 
 def test_resume_of_a_run_stopped_before_its_first_checkpoint_starts_it_over(tmp_path, reference_run):
-    # What Ctrl-C during the compile leaves: the run folder, its config and no checkpoint.
+    # A run that evaluated (rows in metrics.csv, a best policy, events) but wrote no checkpoint yet, as one
+    # killed between its first evaluation and its first checkpoint leaves it.
     ref_dir, _ = reference_run
     d = tmp_path / "r"
-    d.mkdir()
-    cfglib.dump(tiny(), d / "config.yaml")
-    (d / "run.json").write_text(json.dumps({"seeds": 1}))
+    run(tiny(), d, progress=False, log=lambda *_: None, stop_after_chunks=2)
+    shutil.rmtree(d / "checkpoints")
+    assert read_metrics(d) and any((d / "best").iterdir())
     assert train.main(["--resume", str(d)]) == 0
     _same_rows(_rows(ref_dir), _rows(d))
+    a = json.loads((ref_dir / "eval.json").read_text())
+    b = json.loads((d / "eval.json").read_text())
+    assert a["final"] == b["final"] and a["best"]["env_steps"] == b["best"]["env_steps"]
+
+
+def test_ctrl_c_before_training_exits_130_with_one_line(tmp_path, monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train, "run", interrupted)
+    d = tmp_path / "r"
+    assert train.main(["--config", str(ROOT / "configs/quick.yaml"), "--out", str(d)]) == 130
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"--resume {d}" in err and "Traceback" not in err
 
 
 def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
