@@ -5,8 +5,9 @@
 One JSON line per batch size. Steps run as a jitted ``lax.scan`` of the vmapped step (random actions drawn
 inside the scan), compiled ahead of time and run once untimed before the best of three timed runs; results
 are blocked on. ``beams_only`` casts the env's B beams from every env's current pose, vmapped over envs, in
-a scan of the same length; ``physics_only`` runs the env's MJX physics (``env.substeps`` ``mjx.step`` calls per control period) on
-random (v, w) commands, so the full step's cost splits into physics, beams and the rest.
+a scan of the same length; ``physics_only`` runs the env's MJX physics (``env.substeps`` ``mjx.step``
+calls per control period) on random (v, w) commands, so the full step's cost splits into physics, beams and
+the rest.
 ``--compile-workers N`` compiles every batch size's three programs first, N at a time in threads, then times
 them one after another (all batch sizes' states then stay in memory; see ``_compile.py``).
 """
@@ -15,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from collections.abc import Callable
 from typing import Any
@@ -23,7 +23,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import mujoco
-from _compile import compile_all
+from _compile import add_workers_option, timed_rows
 
 from darcjax.env import make
 from darcjax.env.navigation import NavEnv
@@ -127,12 +127,7 @@ def main() -> None:
         default=None,
         help="env.obstacle_jitter in m (> 0 makes the obstacles mocap bodies that move per episode)",
     )
-    p.add_argument(
-        "--compile-workers",
-        type=int,
-        default=1,
-        help=f"threads compiling all batch sizes before any is timed (this machine: {os.cpu_count()} cores)",
-    )
+    add_workers_option(p)
     args = p.parse_args()
     overrides: dict = {}
     if args.contacts:
@@ -144,13 +139,9 @@ def main() -> None:
     if args.obstacle_jitter is not None:
         overrides["obstacle_jitter"] = args.obstacle_jitter
     sizes = [int(x) for x in args.num_envs.split(",") if x]
-    if args.compile_workers > 1:
-        thunks = [lambda n=n: prepare(args.arena, n, args.steps, overrides) for n in sizes]
-        for timer in compile_all(thunks, args.compile_workers):
-            print(json.dumps(timer()), flush=True)
-    else:
-        for n in sizes:  # one batch size's buffers in memory at a time
-            print(json.dumps(prepare(args.arena, n, args.steps, overrides)()), flush=True)
+    cells = [lambda n=n: prepare(args.arena, n, args.steps, overrides) for n in sizes]
+    for row in timed_rows(cells, args.compile_workers):
+        print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

@@ -18,14 +18,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from collections.abc import Callable
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-from _compile import compile_all
+from _compile import add_workers_option, timed_rows
 
 from darcjax.algo import Transition, make_agent, pools
 from darcjax.config import AgentConfig, PoolsConfig
@@ -138,13 +137,7 @@ def main() -> None:
     parser.add_argument(
         "--pool-capacity", type=int, default=100_000, help="ordinary rows per seed (--with-pools)"
     )
-    parser.add_argument(
-        "--compile-workers",
-        type=int,
-        default=1,
-        help=f"threads compiling the cells before any is timed (1: compile each just before timing it; "
-        f"this machine has {os.cpu_count()} cores)",
-    )
+    add_workers_option(parser)
     args = parser.parse_args()
     pool_capacity = args.pool_capacity if args.with_pools else 0
     cells = [
@@ -153,12 +146,8 @@ def main() -> None:
         for batch_size in args.batch_sizes
         for seeds in args.seeds
     ]
-    if args.compile_workers > 1:
-        for timer in compile_all([lambda c=c: prepare(*c) for c in cells], args.compile_workers):
-            print(json.dumps(timer()), flush=True)
-    else:
-        for c in cells:  # one cell's buffers in memory at a time
-            print(json.dumps(prepare(*c)()), flush=True)
+    for row in timed_rows([lambda c=c: prepare(*c) for c in cells], args.compile_workers):
+        print(json.dumps(row), flush=True)
 
 
 if __name__ == "__main__":

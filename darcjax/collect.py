@@ -5,9 +5,9 @@
                               [--arenas a,b] [--seed S] [--num-envs B] [--force]
 
 The expert (darcjax.planner, tuned by the config's ``planner`` section) drives the config's env (its
-observations, noise, rewards, termination) and the
-learner's transitions are written with metadata (see darcjax.demonstrations). Prints the planner's success
-rate per arena and the distribution of the kept rewards. Exit status: 0 done, 2 bad input (nothing written),
+observations, noise, rewards, termination) and the learner's transitions are written with metadata (see
+darcjax.demonstrations). Prints the planner's success rate per arena and the distribution of the kept
+rewards. Exit status: 0 done, 2 bad input (nothing written),
 1 not enough transitions (e.g. --successful-only with a planner that never succeeds).
 """
 

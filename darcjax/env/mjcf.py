@@ -6,8 +6,8 @@
   ``random`` arena's slots) are mocap bodies, so each environment moves them through
   ``data.mocap_pos`` / ``mocap_quat`` without touching the model. Obstacles that never move (an arena
   without jitter) are world-body geoms instead: every body costs kinematics, com and inertia work in
-  each MJX step (``corridor_3m``'s 8 mocap bodies made its physics alone 1.3-1.7 times slower on a CPU). Discs are vertical capsules:
-  mjx.ray skips cylinders.
+  each MJX step (``corridor_3m``'s 8 mocap bodies made its physics alone 1.3-1.7 times slower on a CPU).
+  Discs are vertical capsules: mjx.ray skips cylinders.
 - The robot is a sphere hull on a planar base (slide x, slide y, hinge yaw), zero gravity, no floor.
   Three velocity actuators track world-frame (vx, vy, w) targets. With the Euler integrator and
   ``kv = M / h`` (M the joint's mass or inertia, h the physics timestep) one physics step reaches the
