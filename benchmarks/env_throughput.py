@@ -101,6 +101,7 @@ def measure(env: NavEnv, arena: str, num_envs: int, steps: int, compiled: list[t
         "beams": env.config.lidar_beams,
         "substeps": env.config.substeps,
         "contacts": env.config.contacts,
+        "base_dynamics": env.config.base_dynamics,
         "obstacle_jitter": env.config.obstacle_jitter,
         "mocap_bodies": env.mj_model.nmocap,
         "jax": jax.__version__,
@@ -127,6 +128,12 @@ def main() -> None:
         default=None,
         help="env.obstacle_jitter in m (> 0 makes the obstacles mocap bodies that move per episode)",
     )
+    p.add_argument(
+        "--base-dynamics",
+        choices=("mjx", "unicycle"),
+        default=None,
+        help="env.base_dynamics (default: the config's auto rule)",
+    )
     add_workers_option(p)
     args = p.parse_args()
     overrides: dict = {}
@@ -136,6 +143,8 @@ def main() -> None:
         overrides["start_variants"] = args.start_variants
     if args.substeps:
         overrides["substeps"] = args.substeps
+    if args.base_dynamics:
+        overrides["base_dynamics"] = args.base_dynamics
     if args.obstacle_jitter is not None:
         overrides["obstacle_jitter"] = args.obstacle_jitter
     sizes = [int(x) for x in args.num_envs.split(",") if x]

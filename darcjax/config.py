@@ -73,6 +73,11 @@ class EnvConfig(_Section):
     rule: under the ``clearance`` rule an episode ends at d_n, before the hull (the robot's radius, smaller
     than d_n) can touch anything, so contacts would cost time and never act. With contacts on, use several
     substeps: at one 0.1 s physics step the soft contact lets the hull sink about 2 cm into a wall."""
+    base_dynamics: Literal["mjx", "unicycle"] | None = None
+    """How a physics step moves the base. ``mjx``: ``mjx.step`` (actuators, Euler integrator, contacts).
+    ``unicycle``: the same Euler update written out (velocity = the world-frame target, position += h
+    velocity), which is what ``mjx.step`` computes for this base when nothing touches it, without MJX's
+    dynamics pipeline. None (default): ``unicycle`` when contacts are off, else ``mjx``."""
     obstacle_jitter: NonNegative = 0.0
     """Per-episode uniform displacement (metres) of each movable obstacle of the corridors."""
     random_layouts: PositiveInt = 1024
@@ -96,6 +101,12 @@ class EnvConfig(_Section):
             raise ValueError(
                 f"env.lidar_min_range ({self.lidar_min_range}) must be below env.lidar_max_range "
                 f"({self.lidar_max_range})"
+            )
+        contacts = self.collision_rule == "beams" if self.contacts is None else self.contacts
+        if self.base_dynamics == "unicycle" and contacts:
+            raise ValueError(
+                "env.base_dynamics 'unicycle' has no contacts, but env.contacts is on (set, or by default "
+                "under the 'beams' collision rule); use env.base_dynamics 'mjx' or env.contacts false"
             )
         if self.goal_clearance < self.collision_distance:
             raise ValueError(

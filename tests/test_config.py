@@ -61,11 +61,21 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
             r"planner\.min_lookahead \(2.0\) must not exceed planner\.lookahead \(0.8\)",
         ),
         ("planner.recovery_steps=-1", r"planner\.recovery_steps: Input should be greater than or equal to 0"),
+        ("env.base_dynamics=rk4", r"env\.base_dynamics: Input should be 'mjx' or 'unicycle' \(got 'rk4'\)"),
     ],
 )
 def test_bad_values_name_field_value_and_allowed(override, pattern):
     with pytest.raises(ConfigError, match=pattern):
         cfglib.load(cfglib.builtin_config_path("quick"), [override])
+
+
+@pytest.mark.parametrize("contacts", ["env.contacts=true", "env.collision_rule=beams"])
+def test_unicycle_base_refuses_contacts(contacts):
+    """The written-out base update has no contacts: set or implied (the beams rule), they are an error."""
+    quick = cfglib.builtin_config_path("quick")
+    with pytest.raises(ConfigError, match="base_dynamics 'unicycle' has no contacts"):
+        cfglib.load(quick, ["env.base_dynamics=unicycle", contacts])
+    assert cfglib.load(quick, ["env.base_dynamics=mjx", contacts]).env.base_dynamics == "mjx"
 
 
 def test_override_syntax_errors():

@@ -297,3 +297,27 @@ def test_fixed_obstacles_are_world_geoms_that_the_beams_see_as_mocap_bodies_woul
         b = ranges(mocap_model, mocap_data0, mocap_robot, pose)
         np.testing.assert_allclose(a, b, atol=1e-5)
     assert float(jnp.min(a)) < 3.5  # the poses see obstacles, not only free space
+
+
+@pytest.mark.parametrize(
+    "arena, extra",
+    [("open", {}), ("corridor_3m", {"obstacle_jitter": 0.1})],  # world geoms only; mocap obstacles
+)
+def test_unicycle_base_follows_mjx_step_through_resets(arena, extra):
+    """The written-out base update (the default without contacts) drives the same poses, scans and episode
+    ends as ``mjx.step``, over random actions and several auto-resets."""
+    kw = dict(lidar_noise=0.0, start_variants=4, goal_candidates=4, max_steps=30, **extra)
+    ref, fast = make(arena, base_dynamics="mjx", **kw), make(arena, **kw)
+    assert (ref.config.base_dynamics, fast.config.base_dynamics) == ("mjx", "unicycle")
+    steps = [jax.jit(jax.vmap(e.step)) for e in (ref, fast)]
+    states = [jax.vmap(e.reset)(jax.random.split(jax.random.key(3), 8)) for e in (ref, fast)]
+    actions = jax.random.uniform(jax.random.key(4), (70, 8, 2), minval=-1.0, maxval=1.0)
+    resets = 0
+    for a in actions:
+        states = [f(s, a) for f, s in zip(steps, states, strict=True)]
+        r, u = states
+        np.testing.assert_allclose(u.data.qpos, r.data.qpos, atol=1e-4)
+        np.testing.assert_allclose(u.final_obs, r.final_obs, atol=1e-4)
+        np.testing.assert_array_equal(u.terminated | u.truncated, r.terminated | r.truncated)
+        resets += int(jnp.sum(r.terminated | r.truncated))
+    assert resets >= 8  # the auto-reset (new obstacles, for the jittered corridor) was exercised

@@ -396,16 +396,29 @@ class NavEnv:
         )
 
     def physics(self, data: mjx.Data, command: jax.Array) -> mjx.Data:
-        """One control period of physics: ``env.substeps`` MJX steps driving the base at ``command`` =
+        """One control period of physics: ``env.substeps`` steps driving the base at ``command`` =
         (v m/s, w rad/s), shape (2,); the world-frame velocity targets follow the current yaw at each
-        substep. No lidar, reward or reset (``step`` adds those)."""
+        substep. No lidar, reward or reset (``step`` adds those).
+
+        ``env.base_dynamics`` ``mjx`` runs ``mjx.step``; ``unicycle`` writes out the update ``mjx.step``
+        makes for this base when nothing touches it (the dead-beat servo of mjcf.py: velocity = target,
+        then semi-implicit Euler, position += h velocity). Only ``qpos``, ``qvel``, ``ctrl`` and ``time``
+        change then, plus forward kinematics where mocap obstacles exist (the beams read their geoms)."""
+        h = self.config.control_dt / self.config.substeps
+        unicycle = self.config.base_dynamics == "unicycle"
 
         def substep(_: int, d: mjx.Data) -> mjx.Data:
             yaw = d.qpos[2]
             ctrl = jnp.stack([command[0] * jnp.cos(yaw), command[0] * jnp.sin(yaw), command[1]])
-            return mjx.step(self.model, d.replace(ctrl=ctrl.astype(d.ctrl.dtype)))
+            ctrl = ctrl.astype(d.ctrl.dtype)
+            if unicycle:
+                return d.replace(ctrl=ctrl, qvel=ctrl, qpos=d.qpos + h * ctrl, time=d.time + h)
+            return mjx.step(self.model, d.replace(ctrl=ctrl))
 
-        return jax.lax.fori_loop(0, self.config.substeps, substep, data)
+        data = jax.lax.fori_loop(0, self.config.substeps, substep, data)
+        if unicycle and self.model.nmocap:
+            data = mjx.kinematics(self.model, data)
+        return data
 
     # ---- API
     def reset(self, key: jax.Array) -> EnvState:
@@ -515,6 +528,8 @@ def _validated(
     env_cfg = cfg.env
     if env_cfg.contacts is None:  # auto: contacts only where a collision can go unseen (the beams rule)
         env_cfg = env_cfg.model_copy(update={"contacts": env_cfg.collision_rule == "beams"})
+    if env_cfg.base_dynamics is None:
+        env_cfg = env_cfg.model_copy(update={"base_dynamics": "mjx" if env_cfg.contacts else "unicycle"})
     return env_cfg, cfg.reward
 
 
