@@ -29,6 +29,12 @@ def _value(row: Mapping[str, Any], key: str) -> float:
         return math.nan
 
 
+def seed_of(row: Mapping[str, Any]) -> int:
+    """The row's ``seed``; a row without one (a one-seed run of an older layout) counts as seed 0."""
+    s = _value(row, "seed")
+    return 0 if math.isnan(s) else int(s)
+
+
 def seed_curves(
     rows: Sequence[Mapping[str, Any]], key: str, spread: str = "minmax"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -8,13 +8,18 @@ the env steps and training wall seconds at which the seed-mean of ``--key`` (def
 success) first reaches ``--threshold``, each seed's own first env steps there, and the seed-mean at the
 end and at its best. ``--plot`` draws the seed-mean curves with their min-max band. Training wall seconds
 exclude compilation and include evaluation.
+
+Runs given one label in ``--labels`` are pooled as one arm's seeds, for seeds trained as separate programs
+(``--set train.seed=S`` picks the first); their seed numbers must differ. A pooled arm's wall seconds at a
+step are its slowest program's.
+
+    python -m darcjax.compare runs/darc_s0 runs/darc_s2 runs/pee --labels darc darc pee
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -27,9 +32,8 @@ from darcjax.runlog import read_metrics
 def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
     """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
     by_seed: dict[int, list[Mapping[str, Any]]] = {}
-    for r in rows:  # a row without a seed (a one-seed run of an older layout) counts as seed 0
-        s = float(r.get("seed", math.nan))
-        by_seed.setdefault(0 if math.isnan(s) else int(s), []).append(r)
+    for r in rows:
+        by_seed.setdefault(analysis.seed_of(r), []).append(r)
     return [analysis.time_to_threshold(by_seed[s], key, threshold)["env_steps"] for s in sorted(by_seed)]
 
 
@@ -72,9 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     labels = args.labels or [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         p.error(f"{len(labels)} labels for {len(args.runs)} runs")
-    if len(set(labels)) != len(labels):
+    if not args.labels and len(set(labels)) != len(labels):
         p.error(f"two runs share a label ({', '.join(labels)}); give --labels")
-    runs = {}
+    runs: dict[str, list] = {}
+    seeds_of: dict[str, dict[int, str]] = {}
     for label, folder in zip(labels, args.runs, strict=True):
         csv = Path(folder) / "metrics.csv"
         if not csv.is_file():
@@ -82,7 +87,15 @@ def main(argv: list[str] | None = None) -> int:
         rows = read_metrics(folder)
         if rows and args.key not in rows[0]:
             p.error(f"{folder}: metrics.csv has no column {args.key!r}")
-        runs[label] = rows
+        owners = seeds_of.setdefault(label, {})
+        for seed in sorted({analysis.seed_of(r) for r in rows}):
+            if seed in owners:
+                p.error(
+                    f"{owners[seed]} and {folder} (label {label!r}) both hold seed {seed}; pooled runs need "
+                    "different seeds (train.seed)"
+                )
+            owners[seed] = folder
+        runs.setdefault(label, []).extend(rows)
     table = compare(runs, args.key, args.threshold)
     print(format_table(table, args.key))
     if args.json:

@@ -68,3 +68,23 @@ def test_bad_folder_and_labels(tmp_path):
         compare.main([str(tmp_path / "a"), str(tmp_path / "b" / "a")])
     assert e.value.code == 2
     assert compare.main([str(tmp_path / "a"), str(tmp_path / "b" / "a"), "--labels", "x", "y"]) == 0
+
+
+def test_runs_with_one_label_pool_their_seeds(tmp_path):
+    # seeds 0-1 in one program, seed 2 in another (train.seed=2): pooled, the mean (0.5, 0.8) first
+    # reaches 0.75 at 200; the wall there is the slower program's.
+    _write(tmp_path / "s0", _rows({0: [(100, 0.4), (200, 0.9)], 1: [(100, 0.6), (200, 0.6)]}))
+    _write(tmp_path / "s2", _rows({2: [(100, 0.5), (200, 0.9)]}, wall_per_step=0.02))
+    _write(tmp_path / "dup", _rows({1: [(100, 0.5)]}))
+    out = tmp_path / "t.json"
+    rc = compare.main(
+        [str(tmp_path / "s0"), str(tmp_path / "s2"), "--labels", "arm", "arm", "--threshold", "0.75"]
+        + ["--json", str(out)]
+    )
+    assert rc == 0
+    (t,) = json.loads(out.read_text())
+    assert t["run"] == "arm" and t["seeds"] == 3 and t["per_seed_env_steps"] == [200, None, 200]
+    assert t["env_steps"] == 200 and t["value"] == pytest.approx(0.8) and t["wall_s"] == pytest.approx(4.0)
+    with pytest.raises(SystemExit) as e:  # seed 1 in both folders
+        compare.main([str(tmp_path / "s0"), str(tmp_path / "dup"), "--labels", "arm", "arm"])
+    assert e.value.code == 2
