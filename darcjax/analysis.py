@@ -18,7 +18,7 @@ import numpy as np
 SPREADS = ("minmax", "std")
 
 
-def _value(row: Mapping[str, Any], key: str) -> float:
+def value(row: Mapping[str, Any], key: str) -> float:
     """``row[key]`` as a float; NaN when missing, None, empty or not a number."""
     v = row.get(key)
     if v is None or v == "":
@@ -31,7 +31,7 @@ def _value(row: Mapping[str, Any], key: str) -> float:
 
 def seed_of(row: Mapping[str, Any]) -> int:
     """The row's ``seed``; a row without one (a one-seed run of an older layout) counts as seed 0."""
-    s = _value(row, "seed")
+    s = value(row, "seed")
     return 0 if math.isnan(s) else int(s)
 
 
@@ -51,9 +51,9 @@ def seed_curves(
         raise ValueError(f"spread must be one of {SPREADS}, got {spread!r}")
     groups: dict[float, list[float]] = {}
     for r in rows:
-        v = _value(r, key)
+        v = value(r, key)
         if not math.isnan(v):
-            groups.setdefault(_value(r, "env_steps"), []).append(v)
+            groups.setdefault(value(r, "env_steps"), []).append(v)
     steps = np.array(sorted(groups), np.float64)
     mean, lo, hi = (np.empty(steps.size) for _ in range(3))
     for i, s in enumerate(steps):
@@ -71,9 +71,9 @@ def wall_at(rows: Sequence[Mapping[str, Any]], env_steps: float) -> float | None
     """Training wall seconds when the run reached ``env_steps``: the largest ``wall_s`` of the rows logged at
     that step (the seeds of one program share it); None if no row has it."""
     walls = [
-        _value(r, "wall_s")
+        value(r, "wall_s")
         for r in rows
-        if _value(r, "env_steps") == env_steps and not math.isnan(_value(r, "wall_s"))
+        if value(r, "env_steps") == env_steps and not math.isnan(value(r, "wall_s"))
     ]
     return max(walls) if walls else None
 

@@ -10,8 +10,9 @@ end and at its best. ``--plot`` draws the seed-mean curves with their min-max ba
 exclude compilation and include evaluation.
 
 Runs given one label in ``--labels`` are pooled as one arm's seeds, for seeds trained as separate programs
-(``--set train.seed=S`` picks the first); their seed numbers must differ. A pooled arm's wall seconds at a
-step are its slowest program's.
+(``--set train.seed=S`` picks the first); their seed numbers must differ and they must log ``--key`` at
+the same env steps (finished runs of one config). A pooled arm's wall seconds at a step are its slowest
+program's.
 
     python -m darcjax.compare runs/darc_s0 runs/darc_s2 runs/pee --labels darc darc pee
 """
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -80,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"two runs share a label ({', '.join(labels)}); give --labels")
     runs: dict[str, list] = {}
     seeds_of: dict[str, dict[int, str]] = {}
+    logged_at: dict[str, tuple[str, list[float]]] = {}
     for label, folder in zip(labels, args.runs, strict=True):
         csv = Path(folder) / "metrics.csv"
         if not csv.is_file():
@@ -95,6 +98,15 @@ def main(argv: list[str] | None = None) -> int:
                     "different seeds (train.seed)"
                 )
             owners[seed] = folder
+        # The seed mean at a step averages the seeds logged there: pooled runs must log at the same steps.
+        steps = sorted({r["env_steps"] for r in rows if not math.isnan(analysis.value(r, args.key))})
+        first, first_steps = logged_at.setdefault(label, (folder, steps))
+        if steps != first_steps:
+            p.error(
+                f"{first} and {folder} (label {label!r}) log {args.key} at different env steps "
+                f"({len(first_steps)} points to {first_steps[-1] if first_steps else '-'}, {len(steps)} to "
+                f"{steps[-1] if steps else '-'}); pool finished runs of one config"
+            )
         runs.setdefault(label, []).extend(rows)
     table = compare(runs, args.key, args.threshold)
     print(format_table(table, args.key))

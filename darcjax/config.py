@@ -77,7 +77,9 @@ class EnvConfig(_Section):
     """How a physics step moves the base. ``mjx``: ``mjx.step`` (actuators, Euler integrator, contacts).
     ``unicycle``: the same Euler update written out (velocity = the world-frame target, position += h
     velocity), which is what ``mjx.step`` computes for this base when nothing touches it, without MJX's
-    dynamics pipeline. None (default): ``unicycle`` when contacts are off, else ``mjx``."""
+    dynamics pipeline. None (default): ``unicycle`` when contacts are off, else ``mjx``. The two agree to
+    float rounding (about 1e-7 m a step), but a training run is chaotic: resuming or re-running a run saved
+    before this field existed (it then used ``mjx``) reproduces it only with ``base_dynamics: mjx``."""
     obstacle_jitter: NonNegative = 0.0
     """Per-episode uniform displacement (metres) of each movable obstacle of the corridors."""
     random_layouts: PositiveInt = 1024

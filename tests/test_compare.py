@@ -70,7 +70,7 @@ def test_bad_folder_and_labels(tmp_path):
     assert compare.main([str(tmp_path / "a"), str(tmp_path / "b" / "a"), "--labels", "x", "y"]) == 0
 
 
-def test_runs_with_one_label_pool_their_seeds(tmp_path):
+def test_runs_with_one_label_pool_their_seeds(tmp_path, capsys):
     # seeds 0-1 in one program, seed 2 in another (train.seed=2): pooled, the mean (0.5, 0.8) first
     # reaches 0.75 at 200; the wall there is the slower program's.
     _write(tmp_path / "s0", _rows({0: [(100, 0.4), (200, 0.9)], 1: [(100, 0.6), (200, 0.6)]}))
@@ -88,3 +88,9 @@ def test_runs_with_one_label_pool_their_seeds(tmp_path):
     with pytest.raises(SystemExit) as e:  # seed 1 in both folders
         compare.main([str(tmp_path / "s0"), str(tmp_path / "dup"), "--labels", "arm", "arm"])
     assert e.value.code == 2
+    # a run still going (only step 100 logged) would drop out of the mean at 200: refused
+    _write(tmp_path / "short", _rows({5: [(100, 0.0), (150, NAN)]}))
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "s0"), str(tmp_path / "short"), "--labels", "arm", "arm"])
+    assert e.value.code == 2
+    assert "different env steps" in capsys.readouterr().err

@@ -21,9 +21,11 @@ Obstacles that no variant moves (a corridor without jitter) are world geoms of t
 the bank's mocap arrays are then empty, (N, 0, 3) and (N, 0, 4), and ``EnvState.obstacles`` still holds
 their poses for the clearance.
 
-After a reset the kinematic fields of ``data`` (xpos, geom_xpos, ...) still describe the previous pose until
-the next physics step recomputes them; everything the env reads (qpos, mocap poses, the bank's scan) is
-already the new episode's.
+The env reads ``data.qpos``, the mocap poses and the obstacles' ``geom_xpos`` / ``geom_xmat`` (for the
+beams), and those are always current: after a reset the new episode's, and the bank's scan serves its first
+observation. Other fields may be stale: under ``mjx`` dynamics the kinematic fields (xpos, geom_xpos of the
+robot, ...) describe the pose before the last physics step; under ``unicycle`` only ``qpos``, ``qvel``,
+``ctrl``, ``time`` and (with mocap obstacles) the kinematics are ever updated.
 """
 
 from __future__ import annotations
@@ -380,7 +382,7 @@ class NavEnv:
     @staticmethod
     def _place(data: mjx.Data, s: _Start, done: jax.Array) -> mjx.Data:
         """``data`` with the robot and obstacles moved to start ``s`` where ``done`` (only the fields a
-        physics step reads; the rest is recomputed by the next forward pass)."""
+        physics step reads; the obstacles' geoms follow in the next physics step's kinematics)."""
 
         def pick(new: jax.Array, old: jax.Array) -> jax.Array:
             return jnp.where(done, new.astype(old.dtype), old)
@@ -525,12 +527,17 @@ def _validated(
     cfg = config_lib.from_dict(
         {"env": fields, "reward": (reward_cfg or RewardConfig()).model_dump()}, source="for darcjax.env.make"
     )
-    env_cfg = cfg.env
-    if env_cfg.contacts is None:  # auto: contacts only where a collision can go unseen (the beams rule)
-        env_cfg = env_cfg.model_copy(update={"contacts": env_cfg.collision_rule == "beams"})
-    if env_cfg.base_dynamics is None:
-        env_cfg = env_cfg.model_copy(update={"base_dynamics": "mjx" if env_cfg.contacts else "unicycle"})
-    return env_cfg, cfg.reward
+    return _resolved(cfg.env), cfg.reward
+
+
+def _resolved(cfg: EnvConfig) -> EnvConfig:
+    """``cfg`` with its automatic fields decided: contacts only where a collision can go unseen (the beams
+    rule), and the written-out base update wherever there are no contacts."""
+    if cfg.contacts is None:
+        cfg = cfg.model_copy(update={"contacts": cfg.collision_rule == "beams"})
+    if cfg.base_dynamics is None:
+        cfg = cfg.model_copy(update={"base_dynamics": "mjx" if cfg.contacts else "unicycle"})
+    return cfg
 
 
 def make(
@@ -545,7 +552,9 @@ def make(
 
 def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
     """Build a :class:`NavEnv` on layout ``base`` (for ``cfg.arena == 'random'`` the bank draws
-    procedural layouts instead). ``cfg`` and ``rc`` are taken as validated. Raises LayoutError."""
+    procedural layouts instead). ``cfg`` and ``rc`` are taken as validated (its automatic fields are
+    decided here as in :func:`make`). Raises LayoutError."""
+    cfg = _resolved(cfg)
     prof = robot_lib.profile(cfg.robot)
     rng = np.random.default_rng(cfg.layout_seed)
     goals: Goals = {}
