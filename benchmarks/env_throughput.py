@@ -6,8 +6,8 @@ One JSON line per batch size. Steps run as a jitted ``lax.scan`` of the vmapped 
 inside the scan), compiled ahead of time and run once untimed before the best of three timed runs; results
 are blocked on. ``beams_only`` casts the env's B beams from every env's current pose, vmapped over envs, in
 a scan of the same length; ``physics_only`` runs the env's physics (``NavEnv.physics``: ``env.substeps``
-base updates per control period, by ``env.base_dynamics``) on random (v, w) commands, so the full step's cost splits into physics, beams and
-the rest.
+base updates per control period, by ``env.base_dynamics``) on random (v, w) commands, so the full step's
+cost splits into physics, beams and the rest.
 ``--compile-workers N`` compiles every batch size's three programs first, N at a time in threads, then times
 them one after another (all batch sizes' states then stay in memory; see ``_compile.py``).
 """

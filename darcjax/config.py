@@ -104,8 +104,7 @@ class EnvConfig(_Section):
                 f"env.lidar_min_range ({self.lidar_min_range}) must be below env.lidar_max_range "
                 f"({self.lidar_max_range})"
             )
-        contacts = self.collision_rule == "beams" if self.contacts is None else self.contacts
-        if self.base_dynamics == "unicycle" and contacts:
+        if self.base_dynamics == "unicycle" and self.resolved().contacts:
             raise ValueError(
                 "env.base_dynamics 'unicycle' has no contacts, but env.contacts is on (set, or by default "
                 "under the 'beams' collision rule); use env.base_dynamics 'mjx' or env.contacts false"
@@ -116,6 +115,16 @@ class EnvConfig(_Section):
                 f"({self.collision_distance})"
             )
         return self
+
+    def resolved(self) -> EnvConfig:
+        """This config with its automatic fields decided: contacts only where a collision can go unseen (the
+        beams rule), and the written-out base update wherever there are no contacts."""
+        cfg = self
+        if cfg.contacts is None:
+            cfg = cfg.model_copy(update={"contacts": cfg.collision_rule == "beams"})
+        if cfg.base_dynamics is None:
+            cfg = cfg.model_copy(update={"base_dynamics": "mjx" if cfg.contacts else "unicycle"})
+        return cfg
 
 
 class RewardConfig(_Section):

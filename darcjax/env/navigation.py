@@ -527,17 +527,7 @@ def _validated(
     cfg = config_lib.from_dict(
         {"env": fields, "reward": (reward_cfg or RewardConfig()).model_dump()}, source="for darcjax.env.make"
     )
-    return _resolved(cfg.env), cfg.reward
-
-
-def _resolved(cfg: EnvConfig) -> EnvConfig:
-    """``cfg`` with its automatic fields decided: contacts only where a collision can go unseen (the beams
-    rule), and the written-out base update wherever there are no contacts."""
-    if cfg.contacts is None:
-        cfg = cfg.model_copy(update={"contacts": cfg.collision_rule == "beams"})
-    if cfg.base_dynamics is None:
-        cfg = cfg.model_copy(update={"base_dynamics": "mjx" if cfg.contacts else "unicycle"})
-    return cfg
+    return cfg.env.resolved(), cfg.reward
 
 
 def make(
@@ -553,8 +543,8 @@ def make(
 def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
     """Build a :class:`NavEnv` on layout ``base`` (for ``cfg.arena == 'random'`` the bank draws
     procedural layouts instead). ``cfg`` and ``rc`` are taken as validated (its automatic fields are
-    decided here as in :func:`make`). Raises LayoutError."""
-    cfg = _resolved(cfg)
+    decided here, :meth:`EnvConfig.resolved`). Raises LayoutError."""
+    cfg = cfg.resolved()
     prof = robot_lib.profile(cfg.robot)
     rng = np.random.default_rng(cfg.layout_seed)
     goals: Goals = {}
