@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 import darcjax
+from darcjax import cli
 from darcjax import config as cfglib
 from darcjax import env as envlib
 from darcjax.planner import make_planner, make_planner_rollout
@@ -81,9 +82,7 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--num-envs", type=int, default=500, help="environments per episode-synchronous round")
     p.add_argument("--config", default=str(cfglib.builtin_config_path("corridor_3m")))
-    p.add_argument(
-        "--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override a field"
-    )
+    cli.add_overrides(p)
     p.add_argument("--max-steps", type=int, default=None, help="override env.max_steps")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()

@@ -15,6 +15,7 @@ import time
 import jax
 import mujoco
 
+from darcjax import cli
 from darcjax import config as cfglib
 from darcjax.train import compiled, shard_seeds
 from darcjax.trainer import make_trainer, seed_keys
@@ -59,7 +60,7 @@ def main() -> None:
     p.add_argument("--num-envs", default="256")
     p.add_argument("--seeds", default="1")
     p.add_argument("--chunks", type=int, default=5)
-    p.add_argument("--set", action="append", default=[])
+    cli.add_overrides(p)
     a = p.parse_args()
     for n in (int(x) for x in a.num_envs.split(",")):
         for s in (int(x) for x in a.seeds.split(",")):

@@ -19,33 +19,22 @@ import sys
 import time
 from pathlib import Path
 
+from darcjax import cli
 from darcjax import config as cfglib
 from darcjax.config import Config, ConfigError
 
 PROG = "python -m darcjax.collect"
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, status 2
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list[str]]:
     """Validate the whole command line before anything heavy runs; exits 2 with one line on bad input."""
-    p = _Parser(prog=PROG, description=__doc__.split("\n\n")[0])
+    p = cli.Parser(prog=PROG, description=__doc__.split("\n\n")[0])
     p.add_argument(
         "--config",
         required=True,
         help="YAML config whose env/reward the demonstrations match; its planner section tunes the expert",
     )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="SECTION.FIELD=VALUE",
-        help="override a config field (planner.* tunes the expert)",
-    )
+    cli.add_overrides(p, help="override a config field (planner.* tunes the expert)")
     p.add_argument("--transitions", type=int, required=True, help="transitions to record (total)")
     p.add_argument("--out", required=True, help="output .npz file")
     p.add_argument("--successful-only", action="store_true", help="keep only episodes that reached the goal")

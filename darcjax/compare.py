@@ -27,7 +27,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from darcjax import analysis
+from darcjax import analysis, cli
 from darcjax.runlog import read_metrics
 
 
@@ -63,7 +63,7 @@ def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(
+    p = cli.Parser(
         prog="python -m darcjax.compare",
         description=__doc__.split("\n\n")[0],
         formatter_class=argparse.RawDescriptionHelpFormatter,

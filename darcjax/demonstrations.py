@@ -43,7 +43,7 @@ from darcjax import __version__
 from darcjax.algo.pools import Transition
 from darcjax.config import Config, ConfigError
 from darcjax.env import robot as robot_lib
-from darcjax.planner import PlannerConfig, make_planner, make_planner_rollout
+from darcjax.planner import make_planner, make_planner_rollout
 
 FORMAT = "darcjax-demonstrations"
 FORMAT_VERSION = 1
@@ -335,26 +335,24 @@ def collect(
     successful_only: bool = False,
     max_episode_steps: int | None = None,
     num_envs: int | None = None,
-    planner: PlannerConfig | None = None,
     max_rounds: int = 50,
     log: Callable[[str], None] = print,
 ) -> Demonstrations:
     """Record ``transitions`` expert transitions in ``config``'s training env, split evenly over ``arenas``
     (default: the config's arena). Whole episodes (all, or only successful ones) are kept in order; the last
-    one is cut at the total. ``num_envs`` environments per round (default ``env.num_envs``); ``planner``
-    replaces the config's ``planner`` section. Raises RuntimeError if ``max_rounds`` rounds of an arena do not
-    yield enough."""
+    one is cut at the total. ``num_envs`` environments per round (default ``env.num_envs``). The expert is
+    the config's ``planner`` section (``config.replace(planner={...})`` tries another). Raises RuntimeError
+    if ``max_rounds`` rounds of an arena do not yield enough."""
     if transitions < 1:
         raise ValueError(f"transitions must be at least 1 (got {transitions})")
     seed = config.train.seed if seed is None else seed
     arenas = list(arenas) if arenas else [config.env.arena]
     n_envs = num_envs or config.env.num_envs
-    pcfg = planner or config.planner
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ARRAYS}
     stats = []
     for ai, (arena, want) in enumerate(zip(arenas, _split(transitions, len(arenas)), strict=True)):
         env = make_env(config, arena, max_episode_steps)
-        rollout = jax.jit(make_planner_rollout(env, make_planner(env, pcfg), n_envs, record=True))
+        rollout = jax.jit(make_planner_rollout(env, make_planner(env, config.planner), n_envs, record=True))
         kept = episodes = successes = collisions = timeouts = 0
         r = 0
         while kept < want:
@@ -407,7 +405,7 @@ def collect(
         "successful_only": successful_only,
         "max_episode_steps": max_episode_steps,
         "lidar_noise": config.env.lidar_noise,
-        "planner": pcfg.to_dict(),
+        "planner": config.planner.to_dict(),
         "collection": stats,
         "reward_summary": reward_summary(arrays["reward"]),
         "darcjax_version": __version__,

@@ -9,15 +9,14 @@ collision_rate, timeout_rate, mean_path_length_m, spl and episodes. ``--plot`` d
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
+from darcjax import cli
 from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import ARENAS, Config, ConfigError
@@ -75,14 +74,8 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def main(argv: list[str] | None = None) -> int:
-    p = _Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
+    p = cli.Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
     p.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
     p.add_argument("--episodes", type=int, default=1000)

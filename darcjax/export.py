@@ -14,10 +14,8 @@ compares its outcomes with darcjax.evaluation's JAX rollout on the same tasks (`
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
-import sys
 import warnings
 from pathlib import Path
 from types import SimpleNamespace
@@ -27,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from darcjax import __version__
+from darcjax import __version__, cli
 from darcjax.config import AgentConfig, Config, ConfigError
 from darcjax.deploy import spec as speclib
 from darcjax.deploy.spec import (
@@ -357,14 +355,8 @@ def sim_to_sim(
 # --- command line -----------------------------------------------------------------------------------------
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def main(argv: list[str] | None = None) -> int:
-    p = _Parser(prog="python -m darcjax.export", description=__doc__.split("\n\n")[0])
+    p = cli.Parser(prog="python -m darcjax.export", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
     p.add_argument("--checkpoint", default="best", help="best (default), last, or an env-step number")
     p.add_argument("--seed", type=int, default=0, help="which of the run's seeds (default 0)")

@@ -12,7 +12,6 @@ written), 3 stopped on a non-finite value, 130 interrupted (during training a ch
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import shutil
@@ -26,7 +25,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, demonstrations
+from darcjax import __version__, cli, demonstrations
 from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import Config, ConfigError
@@ -375,19 +374,11 @@ def _stat_names(stats: Any) -> list[str]:
     return [jax.tree_util.keystr(p).strip(".[]'") for p, _ in paths]
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, status 2
-        print(f"{self.prog}: error: {message}", file=sys.stderr)
-        raise SystemExit(2)
-
-
 def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     """Validate the command line completely before anything touches the disk."""
-    p = _Parser(prog="python -m darcjax.train", description=__doc__.split("\n\n")[0])
+    p = cli.Parser(prog="python -m darcjax.train", description=__doc__.split("\n\n")[0])
     p.add_argument("--config", help="YAML config file (default: the shipped quick.yaml)")
-    p.add_argument(
-        "--set", action="append", default=[], metavar="SECTION.FIELD=VALUE", help="override a field"
-    )
+    cli.add_overrides(p)
     p.add_argument("--seeds", type=int, default=None, help="independent seeds trained in one program")
     p.add_argument("--out", help="new run folder (default runs/<config>-<time>)")
     p.add_argument(

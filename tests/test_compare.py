@@ -51,10 +51,12 @@ def test_mean_and_per_seed_crossings(tmp_path, capsys):
     assert plot.stat().st_size > 1000
 
 
-def test_bad_folder_and_labels(tmp_path):
+def test_bad_folder_and_labels(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         compare.main([str(tmp_path / "missing")])
     assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m darcjax.compare: error: ") and err.count("\n") == 1, err
     _write(tmp_path / "a", _rows({0: [(100, 0.5)]}))
     with pytest.raises(SystemExit) as e:
         compare.main([str(tmp_path / "a"), "--labels", "x", "y"])
