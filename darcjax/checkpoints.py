@@ -55,6 +55,9 @@ class Checkpoints:
         self._last.wait_until_finished()
 
     def save_best(self, step: int, agent_state: Any, meta: dict) -> None:
+        """Keep ``agent_state`` as the best agent (replacing the previous one, and one already at ``step``)."""
+        if step in self._best.all_steps():  # a resumed run re-evaluating a step an earlier attempt saved
+            self._best.delete(step)
         args = ocp.args.Composite(
             agent=ocp.args.StandardSave(_to_saved(agent_state)), meta=ocp.args.JsonSave(meta)
         )

@@ -298,6 +298,11 @@ class PlannerConfig(_Section):
         return self.model_dump()
 
 
+def excellent_count(n: int, mix_ratio: float) -> int:
+    """round(n * M), halves rounded up: the excellent rows of a batch of n."""
+    return int(math.floor(n * mix_ratio + 0.5))
+
+
 class Config(_Section):
     env: EnvConfig = EnvConfig()
     reward: RewardConfig = RewardConfig()
@@ -305,6 +310,20 @@ class Config(_Section):
     pools: PoolsConfig = PoolsConfig()
     train: TrainConfig = TrainConfig()
     planner: PlannerConfig = PlannerConfig()
+
+    @model_validator(mode="after")
+    def _mix_fits(self) -> Config:
+        # The mix draws only from an excellent pool holding a batch's share; a smaller capacity would
+        # silently leave every batch uniform.
+        pc, batch = self.pools, self.agent.batch_size
+        need = excellent_count(batch, pc.mix_ratio)
+        if pc.mix_ratio > 0 and pc.excellent_capacity < need:
+            raise ValueError(
+                f"pools.excellent_capacity ({pc.excellent_capacity}) is below the excellent rows of one batch "
+                f"(agent.batch_size {batch} x pools.mix_ratio {pc.mix_ratio} = {need}), so batches would never "
+                "draw from it; raise pools.excellent_capacity or set pools.mix_ratio 0"
+            )
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (tuples as lists) suitable for YAML."""
@@ -335,11 +354,11 @@ def _format(err: ValidationError, source: str) -> str:
         where = f"{loc}: " if loc else ""
         if e["type"] == "extra_forbidden":
             lines.append(f"{where}unknown key (value {e['input']!r})")
+        elif isinstance(e["input"], dict):  # a check across fields: its message names them and their values
+            lines.append(e["msg"].removeprefix("Value error, "))
         else:
-            msg = e["msg"].removeprefix("Value error, ")
-            shown = e["input"] if not isinstance(e["input"], dict) else "{...}"
-            lines.append(f"{where}{msg} (got {shown!r})")
-    return f"invalid config {source}: " + "; ".join(lines)
+            lines.append(f"{where}{e['msg'].removeprefix('Value error, ')} (got {e['input']!r})")
+    return f"invalid config{' ' + source if source else ''}: " + "; ".join(lines)
 
 
 def from_dict(data: Mapping[str, Any] | None, source: str = "") -> Config:

@@ -103,8 +103,11 @@ class Demonstrations:
 
 
 def signature(config: Config) -> dict[str, dict[str, Any]]:
-    """The fields a demonstration file must share with a run: the observation layout, the action mapping and
-    the reward constants (the whole RewardConfig plus the env fields that decide rewards and terminals)."""
+    """The fields a demonstration file must share with a run: the observation layout, the action mapping
+    (with every constant of :func:`darcjax.env.robot.command`, the chain from an action to the executed and
+    rewarded command: v_max, w_max, the fixed velocity, the wheel envelope's wheel geometry in m and the
+    acceleration limits in m/s^2 and rad/s^2 over ``control_dt``) and the reward constants (the whole
+    RewardConfig plus the env fields that decide rewards and terminals)."""
     ec, prof = config.env, robot_lib.profile(config.env.robot)
     return {
         "observation": {
@@ -123,6 +126,12 @@ def signature(config: Config) -> dict[str, dict[str, Any]]:
             "w_max": robot_lib.angular_range(prof, ec),
             "fixed_linear_velocity": ec.fixed_linear_velocity,
             "mapping": "v = (a0 + 1) / 2 * v_max (or the fixed velocity), w = a1 * w_max",
+            # The executed command: the wheel envelope |v| + |w| L / 2 <= r * (v_max / r), then each of v, w
+            # within acceleration * control_dt of the previous command (control_dt is in the reward block).
+            "wheel_radius": prof.wheel_radius,
+            "wheel_separation": prof.wheel_separation,
+            "linear_acceleration": ec.linear_acceleration,
+            "angular_acceleration": ec.angular_acceleration,
         },
         "reward": {
             **config.reward.model_dump(),
@@ -147,18 +156,26 @@ def mismatches(metadata: dict[str, Any], config: Config) -> list[str]:
     """Human-readable differences between a file's signature and ``config``'s (empty when they agree)."""
     want = signature(config)
     out = []
+    missing = False
     for block, fields in want.items():
         have = metadata.get(block)
         if not isinstance(have, dict):
             out.append(f"{block}: missing from the file")
+            missing = True
             continue
         for name in sorted(set(fields) | set(have)):
             if name not in have:
                 out.append(f"{block}.{name}: missing from the file (config has {fields[name]!r})")
+                missing = True
             elif name not in fields:
                 out.append(f"{block}.{name}: file has {have[name]!r}, unknown to this darcjax")
             elif not _same(have[name], fields[name]):
                 out.append(f"{block}.{name}: file has {have[name]!r}, config has {fields[name]!r}")
+    if missing:
+        # An older darcjax recorded it without these fields: the setting they held then is unknown.
+        out.append(
+            "fields missing from the file: an older darcjax recorded it; re-record it (python -m darcjax.collect)"
+        )
     return out
 
 

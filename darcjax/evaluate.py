@@ -4,12 +4,15 @@
                                [--checkpoint best|last|STEP] [--plot PATH]
 
 Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
-collision_rate, timeout_rate, mean_path_length_m, spl and episodes. ``--plot`` draws a sample of trajectories.
+collision_rate, timeout_rate, mean_path_length_m, spl, episodes and checkpoint (what was loaded: a run
+without a best checkpoint falls back to its last one, and says so). ``--plot`` draws a sample of
+trajectories, each over the layout its episode ran in.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -23,46 +26,96 @@ from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
 
 
-def load_agent(run_dir: str | Path, which: str = "best") -> tuple[Config, int, Any, int]:
-    """(config, seeds, agent state with a leading seed axis, env step) of a run's ``best`` or ``last``
-    checkpoint, or of the full checkpoint at a given env step."""
+def load_checkpoint(
+    run_dir: str | Path, which: str = "best", log: Callable[[str], None] = print
+) -> tuple[Config, int, Any, int, str]:
+    """(config, seeds, agent state with a leading seed axis, env step, source) of a run's ``best`` or
+    ``last`` checkpoint, or of the full checkpoint at a given env step (``which`` an env-step number).
+
+    ``source`` names what was loaded: ``best``, ``last``, or the step number as given. ``best`` of a run that
+    saved none (it stopped before its first evaluation) falls back to the last checkpoint: ``source`` is then
+    ``last`` and ``log`` says so.
+    """
     from darcjax.algo import make_agent
+    from darcjax.env.navigation import OBS_EXTRA
 
     run_dir = Path(run_dir)
     cfg = cfglib.load(run_dir / "config.yaml")
     seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
-    agent = make_agent(cfg.agent, 28, 2)
+    # The observation is the beams plus the goal and motion values (navigation.NavEnv.observation_size).
+    agent = make_agent(cfg.agent, cfg.env.lidar_beams + OBS_EXTRA, 2)
     template = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
     ck = Checkpoints(run_dir, cfg.train.keep_checkpoints)
     try:
-        best = which == "best" and ck.best() is not None
         step = None if which in ("best", "last") else int(which)
         if step is not None and step not in ck.steps():
             raise FileNotFoundError(f"{run_dir} has no checkpoint at env step {step}; it has {ck.steps()}")
+        best = which == "best" and ck.best() is not None
         state, meta = ck.restore_agent(template, step, best=best)
-        return cfg, seeds, state, int(meta["env_steps"])
+        env_steps = int(meta["env_steps"])
+        source = "best" if best else "last" if step is None else which
+        if which == "best" and not best:
+            log(
+                f"note: {run_dir} has no best checkpoint (nothing in best/); loaded the last checkpoint "
+                f"instead, at env step {env_steps}"
+            )
+        return cfg, seeds, state, env_steps, source
     finally:
         ck.close()
 
 
+def load_agent(
+    run_dir: str | Path, which: str = "best", log: Callable[[str], None] = print
+) -> tuple[Config, int, Any, int]:
+    """(config, seeds, agent state with a leading seed axis, env step) of a run's ``best`` or ``last``
+    checkpoint, or of the full checkpoint at a given env step: :func:`load_checkpoint` without the source
+    (a fallback from ``best`` to ``last`` is still logged)."""
+    return load_checkpoint(run_dir, which, log)[:4]
+
+
 def evaluate_run(
-    run_dir: str | Path, arena: str | None = None, episodes: int = 1000, which: str = "best"
+    run_dir: str | Path,
+    arena: str | None = None,
+    episodes: int = 1000,
+    which: str = "best",
+    log: Callable[[str], None] = print,
 ) -> tuple[dict, Outcomes, Config]:
-    """Evaluate a run's agent on ``episodes`` random tasks per seed of ``arena`` (default: its eval arena)."""
+    """Evaluate a run's agent on ``episodes`` random tasks per seed of ``arena`` (default: its eval arena).
+
+    Returns the summary (:func:`darcjax.evaluation.summarize` plus ``arena``, ``env_steps``, ``checkpoint``
+    (what was loaded: ``best``, ``last`` or a step; ``last`` when ``best`` was asked for and the run has
+    none), ``checkpoint_requested`` and ``per_seed``), the outcomes with a leading seed axis, and the config
+    evaluated."""
+    summary, out, cfg, _ = _evaluate(run_dir, arena, episodes, which, log)
+    return summary, out, cfg
+
+
+def _evaluate(
+    run_dir: str | Path, arena: str | None, episodes: int, which: str, log: Callable[[str], None]
+) -> tuple[dict, Outcomes, Config, Any]:
+    """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts)."""
     from darcjax.train import evaluate_agent
     from darcjax.trainer import make_trainer
 
-    cfg, seeds, agent_state, step = load_agent(run_dir, which)
+    cfg, seeds, agent_state, step, source = load_checkpoint(run_dir, which, log)
     arena = arena or cfg.train.eval_arena or cfg.env.arena
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
-    tr = make_trainer(cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1}))
+    # Evaluation never touches the pools: build them as small as the config allows (no mix, which would
+    # need an excellent pool of a batch's share).
+    tr = make_trainer(cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1, "mix_ratio": 0.0}))
     fn = jax.jit(jax.vmap(tr.evaluate))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     out = evaluate_agent(tr, fn, agent_state, keys, episodes)
     summary = summarize(out)
-    summary.update(arena=arena, env_steps=step, checkpoint=which, per_seed=summarize_per_seed(out))
-    return summary, out, cfg
+    summary.update(
+        arena=arena,
+        env_steps=step,
+        checkpoint=source,
+        checkpoint_requested=which,
+        per_seed=summarize_per_seed(out),
+    )
+    return summary, out, cfg, tr.eval_env
 
 
 def format_table(summary: dict) -> str:
@@ -91,22 +144,21 @@ def main(argv: list[str] | None = None) -> int:
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
     try:
-        summary, out, cfg = evaluate_run(run_dir, a.arena, a.episodes, a.checkpoint)
+        summary, out, _, eval_env = _evaluate(run_dir, a.arena, a.episodes, a.checkpoint, print)
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
     print(
-        f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {a.checkpoint} at "
+        f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {summary['checkpoint']} at "
         f"{summary['env_steps']} env steps"
     )
     print(format_table(summary))
     if a.json:
         Path(a.json).write_text(json.dumps(summary, indent=1))
     if a.plot:
-        from darcjax import env as envlib
         from darcjax.plotting import plot_trajectories
 
-        env = envlib.make(summary["arena"], cfg.env, cfg.reward, lidar_noise=0.0)
-        plot_trajectories(env, jax.tree.map(lambda x: np.asarray(x)[0], out), a.plot)
+        # The env the episodes ran in (no noise, no jitter); each trace is drawn over its own bank variant.
+        plot_trajectories(eval_env, jax.tree.map(lambda x: np.asarray(x)[0], out), a.plot)
     return 0
 
 

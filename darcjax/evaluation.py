@@ -33,6 +33,9 @@ class Outcomes:
     """(max_steps + 1, num_traces, 2) robot positions in metres of the first few environments; NaN after the end."""
     goal: jax.Array
     """(num_traces, 2) their goals in metres."""
+    variant: jax.Array | None = None
+    """(num_traces,) int32 start-bank variant each traced episode ran in (``env.variants[i]`` is its layout;
+    under the ``random`` arena, or with obstacle jitter, variants differ in their obstacles). None: unknown."""
 
 
 def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Callable[..., Outcomes]:
@@ -52,6 +55,7 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
         traj = jnp.full((max_steps + 1, num_traces, 2), jnp.nan).at[0].set(_position(state)[:num_traces])
         record = empty_record(num_envs)
         goal = state.goal[:num_traces]
+        variant = state.variant[:num_traces]  # the first episode's layout: traces stop at its end
 
         def cond(carry: tuple) -> jax.Array:
             t, _, _, rec, _ = carry
@@ -70,7 +74,7 @@ def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Ca
 
         _, _, _, rec, traj = jax.lax.while_loop(cond, body, (jnp.int32(0), state, key, record, traj))
         rec.pop("done")
-        return Outcomes(**rec, trajectory=traj, goal=goal)
+        return Outcomes(**rec, trajectory=traj, goal=goal, variant=variant)
 
     return rollout
 
@@ -118,6 +122,10 @@ def summarize(outcomes: Outcomes) -> dict[str, float]:
 
     Returns success_rate, collision_rate, timeout_rate, mean_path_length_m (successful episodes; NaN if none),
     spl (success weighted by shortest / max(shortest, driven)), mean_return, episodes.
+
+    The shortest path is the 8-connected grid path (inflated by ``env.goal_clearance``), which exceeds the
+    true shortest path by up to 8.2% (a straight line 22.5 degrees off a grid axis), so driven paths that
+    much longer than the true optimum still score 1: compare SPL between runs, not with other papers' values.
     """
     success = np.asarray(outcomes.success, bool).ravel()
     path = np.asarray(outcomes.path_length, np.float64).ravel()

@@ -200,6 +200,7 @@ def export_agent(
     from safetensors.numpy import save_file
 
     from darcjax.deploy.policy import build_module, load_weights
+    from darcjax.env.navigation import OBS_EXTRA  # beams + goal and motion values
 
     out = Path(out_dir)
     if (out / speclib.SPEC_FILE).exists() and not force:
@@ -209,7 +210,7 @@ def export_agent(
         (out / name).unlink(missing_ok=True)
     tensors, net = policy_tensors(agent_state, cfg.agent.algo, actor)
     src = {"actor": actor, **(source or {})}
-    spec = build_spec(cfg, net, src, obs_size=28, action_size=2)
+    spec = build_spec(cfg, net, src, obs_size=cfg.env.lidar_beams + OBS_EXTRA, action_size=2)
     if spec.network.tensor_shapes() != {k: v.shape for k, v in tensors.items()}:
         raise ExportError("agent parameters do not match the config's network sizes")  # a bug, not user error
     save_file(tensors, str(out / speclib.WEIGHTS_FILE), metadata={"format": speclib.FORMAT})
@@ -236,16 +237,16 @@ def export_run(
     force: bool = False,
 ) -> PolicySpec:
     """Export seed ``seed`` of a run's ``best`` / ``last`` / env-step checkpoint; see :func:`export_agent`."""
-    from darcjax.evaluate import load_agent
+    from darcjax.evaluate import load_checkpoint
 
     run_dir = Path(run_dir)
     if not (run_dir / "config.yaml").is_file():
         raise FileNotFoundError(f"{run_dir}: not a run folder (no config.yaml)")
-    cfg, seeds, state, env_steps = load_agent(run_dir, checkpoint)
+    cfg, seeds, state, env_steps, loaded = load_checkpoint(run_dir, checkpoint)
     if not 0 <= seed < seeds:
         raise ValueError(f"--seed {seed}: the run has {seeds} seed(s)")
     one = jax.tree.map(lambda x: np.asarray(x[seed]), state)
-    source = {"run": str(run_dir.absolute()), "checkpoint": checkpoint, "env_steps": env_steps, "seed": seed}
+    source = {"run": str(run_dir.absolute()), "checkpoint": loaded, "env_steps": env_steps, "seed": seed}
     return export_agent(one, cfg, out_dir, actor=actor, onnx=onnx, source=source, force=force)
 
 

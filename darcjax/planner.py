@@ -436,7 +436,8 @@ def make_planner_rollout(
 
         _, _, _, r, traj, buf = jax.lax.while_loop(cond, body, (jnp.int32(0), state, ps, rec, traj, buf))
         r.pop("done")
-        return Outcomes(**r, trajectory=traj, goal=state.goal[:num_traces]), buf
+        out = Outcomes(**r, trajectory=traj, goal=state.goal[:num_traces], variant=state.variant[:num_traces])
+        return out, buf
 
     return rollout
 

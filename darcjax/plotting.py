@@ -152,19 +152,61 @@ def _save(fig: Any, path: str | None) -> Any:
     return fig
 
 
-def plot_trajectories(env: Any, outcomes: Any, path: str | None = None, ax: Axes | None = None) -> Any:
+def trajectory_layouts(env: Any, outcomes: Any) -> list[tuple[Layout, list[int]]]:
+    """The layouts the traced episodes of ``outcomes`` (one seed, no seed axis) ran in, each with the trace
+    indices that ran in it, in order of first appearance: ``env.variants[outcomes.variant[i]]`` for trace i
+    (``env`` must be the env the episodes ran in), or ``env``'s variant 0 for all when ``outcomes.variant``
+    is None (outcomes recorded without it)."""
+    n = np.asarray(outcomes.trajectory).shape[1]
+    variant = getattr(outcomes, "variant", None)
+    if variant is None:
+        return [(env.variants[0], list(range(n)))]
+    groups: dict[int, tuple[Layout, list[int]]] = {}
+    for i, v in enumerate(np.asarray(variant).reshape(-1)[:n]):
+        lay = env.variants[int(v)]
+        # Unjittered fixed arenas repeat one Layout object in every variant: one panel for all their traces.
+        groups.setdefault(id(lay), (lay, []))[1].append(i)
+    return list(groups.values())
+
+
+def plot_trajectories(
+    env: Any, outcomes: Any, path: str | None = None, ax: Axes | None = None, ncols: int = 3
+) -> Any:
     """Draw the traced episodes of one seed's evaluation ``outcomes`` (:class:`darcjax.evaluation.Outcomes`,
-    no seed axis) over ``env``'s arena, coloured by outcome; save to ``path`` if given. Returns the figure."""
-    fig, ax = _figure_and_axes(ax, (10, 5))
-    draw_arena(ax, env)
+    no seed axis) coloured by outcome, each over the layout it ran in (:func:`trajectory_layouts`; ``env``
+    must be the env the episodes ran in, e.g. the trainer's ``eval_env``): one panel when all share one
+    layout (into ``ax`` if given), else one panel per layout, ``ncols`` a row, titled by its bank variant.
+    Save to ``path`` if given. Returns the figure."""
+    groups = trajectory_layouts(env, outcomes)
+    if len(groups) > 1 and ax is not None:
+        raise ValueError(
+            f"the traces ran in {len(groups)} layouts; they need a figure of their own (ax=None)"
+        )
+    if len(groups) == 1:
+        fig, ax = _figure_and_axes(ax, (10, 5))
+        axes = [ax]
+    else:
+        from matplotlib.figure import Figure
+
+        ncols = max(1, min(ncols, len(groups)))
+        nrows = -(-len(groups) // ncols)
+        fig = Figure(figsize=(4.5 * ncols, 4.5 * nrows))
+        axes = [fig.add_subplot(nrows, ncols, k + 1) for k in range(len(groups))]
     traj, goals = np.asarray(outcomes.trajectory), np.asarray(outcomes.goal)
-    for i in range(traj.shape[1]):
-        xy = traj[:, i][~np.isnan(traj[:, i, 0])]
-        kind = "success" if outcomes.success[i] else "collision" if outcomes.collision[i] else "timeout"
-        draw_trajectory(ax, xy, goals[i], env.config.goal_radius, color=_OUTCOME_COLORS[kind])
+    variant = getattr(outcomes, "variant", None)
+    for a, (layout, traces) in zip(axes, groups, strict=True):
+        draw_arena(a, layout)
+        for i in traces:
+            xy = traj[:, i][~np.isnan(traj[:, i, 0])]
+            kind = "success" if outcomes.success[i] else "collision" if outcomes.collision[i] else "timeout"
+            draw_trajectory(a, xy, goals[i], env.config.goal_radius, color=_OUTCOME_COLORS[kind])
+        if len(groups) > 1:
+            a.set_title(f"variant {int(np.asarray(variant)[traces[0]])}: traces {traces}", fontsize=9)
     for kind, color in _OUTCOME_COLORS.items():
-        ax.plot([], [], color=color, label=kind)
-    ax.legend(loc="upper right", fontsize=8)
+        axes[0].plot([], [], color=color, label=kind)
+    axes[0].legend(loc="upper right", fontsize=8)
+    if len(groups) > 1:
+        fig.tight_layout()
     return _save(fig, path)
 
 

@@ -12,7 +12,9 @@ LEADING = ("env_steps", "seed", "wall_s", "env_steps_per_s")
 class RunLog:
     """Appends rows to ``metrics.csv`` and scalars to TensorBoard under ``tb/``."""
 
-    def __init__(self, run_dir: str | Path, tensorboard: bool = True) -> None:
+    def __init__(self, run_dir: str | Path, tensorboard: bool = True, purge_step: int | None = None) -> None:
+        """``purge_step``: a resumed run's first replayed env step; TensorBoard drops the earlier attempt's
+        events from it on, as :meth:`truncate` drops its rows."""
         self.path = Path(run_dir) / "metrics.csv"
         self._fields: list[str] | None = None
         if self.path.exists():
@@ -22,7 +24,7 @@ class RunLog:
         if tensorboard:
             from tensorboardX import SummaryWriter
 
-            self._tb = SummaryWriter(str(Path(run_dir) / "tb"))
+            self._tb = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=purge_step)
 
     def write(self, rows: list[dict]) -> None:
         if not rows:

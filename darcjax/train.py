@@ -29,6 +29,7 @@ from darcjax import __version__, cli, demonstrations
 from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import Config, ConfigError
+from darcjax.env.layouts import LayoutError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
 from darcjax.runlog import RunLog
 from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys, stats_to_rows
@@ -142,26 +143,34 @@ def run(
     stop_after_chunks: int | None = None,
 ) -> RunResult:
     """Train ``config`` with ``seeds`` vmapped seeds into ``run_dir`` (created; or, with ``resume``, continued
-    from its last checkpoint, or begun again from its saved config where it has none).
+    from its last checkpoint, or begun again where it has none). A resumed run must be given the config and
+    seeds saved in its folder (``config.load(run_dir / "config.yaml")``); others raise :class:`ResumeError`.
 
+    Everything that can refuse the config (demonstrations, layouts, pool memory, shapes) is checked before
+    the run folder is created, so a ``ConfigError`` or ``LayoutError`` leaves nothing on disk.
     ``stop_after_chunks`` ends the loop early after that many chunks in this call (tests use it to simulate an
     interruption); the run can then be resumed.
     """
     run_dir = Path(run_dir)
     tc = config.train
-    if not resume:
-        run_dir.mkdir(parents=True, exist_ok=False)
-        cfglib.dump(config, run_dir / "config.yaml")
-        (run_dir / "run.json").write_text(
-            json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1)
-        )
-
+    if resume:
+        _check_saved(run_dir, config, seeds)
     demos = None
     if config.pools.demonstrations:
         demos = demonstrations.load_for_config(config.pools.demonstrations, config, log)
     tr = make_trainer(config, demos)
     fns = compiled(tr)
     from darcjax.algo import pools as poolslib
+
+    poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
+    keys = seed_keys(tc.seed, seeds)
+    jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
+    if not resume:
+        run_dir.mkdir(parents=True, exist_ok=False)
+        cfglib.dump(config, run_dir / "config.yaml")
+        (run_dir / "run.json").write_text(
+            json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1)
+        )
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
     log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
@@ -176,14 +185,15 @@ def run(
         _clear_attempt(run_dir)
         resume = False
     ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
-    runlog = RunLog(run_dir)
-    keys = seed_keys(tc.seed, seeds)
 
     t0 = time.perf_counter()
     state = shard_seeds(fns.init(keys), seeds)
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
+    # Evaluation and checkpoint schedules, in trained env steps; kept in the checkpoints so that a resumed
+    # run evaluates and saves at the steps the uninterrupted run would have.
+    last_eval = last_ckpt = 0
     if resume:
         step = ckpt.latest()
         meta = ckpt.meta(step)
@@ -204,10 +214,18 @@ def run(
             state = fns.warmup(state)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
+        if (
+            ckpt.best() is not None
+        ):  # a best saved after this checkpoint: the replay must beat it, not redo it
+            best_success = max(best_success, ckpt.meta(ckpt.best(), best=True)["success_rate"])
         wall_before = meta["wall_s"]
+        last_eval = meta.get("last_eval", chunk_index * tr.steps_per_chunk)
+        last_ckpt = meta.get("last_ckpt", chunk_index * tr.steps_per_chunk)
+        runlog = RunLog(run_dir, purge_step=int(meta["env_steps"]) + 1)
         runlog.truncate(int(meta["env_steps"]))
         log(f"resumed {run_dir} at {meta['env_steps']} env steps (chunk {chunk_index})")
     else:
+        runlog = RunLog(run_dir)
         state = fns.warmup(state)
     jax.block_until_ready(state)
 
@@ -236,8 +254,6 @@ def run(
         )
     rows_out: list[dict] = []
     train_start = time.perf_counter()
-    last_eval = chunk_index * tr.steps_per_chunk
-    last_ckpt = last_eval
     done_this_call = 0
 
     def save(step_no: int) -> None:
@@ -248,26 +264,30 @@ def run(
             "wall_s": wall_before + time.perf_counter() - train_start,
             "pools_included": with_pools,
             "seeds": seeds,
+            "last_eval": last_eval,
+            "last_ckpt": last_ckpt,
         }
         ckpt.save(step_no, _checkpoint_tree(state, with_pools), meta)
 
-    def evaluate_now(step_no: int) -> dict:
+    def evaluate_now(agent_state: Any, step_no: int) -> dict:
         nonlocal best_success
         out = evaluate_agent(
-            tr, evaluate_fn, state.agent, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
+            tr, evaluate_fn, agent_state, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
         )
         summary = summarize(out)
         summary["per_seed"] = summarize_per_seed(out)
         if summary["success_rate"] > best_success:
             best_success = summary["success_rate"]
-            ckpt.save_best(step_no, state.agent, {"env_steps": step_no, **{k: v for k, v in summary.items()}})
+            ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **{k: v for k, v in summary.items()}})
         return summary
 
     interrupted = False
     last_eval_summary: dict | None = None
     try:
         while chunk_index < total_chunks:
-            prev_state = state
+            # A chunk is taken whole or not at all: until the commit below, `state`, `chunk_index` and the
+            # schedules are the previous chunk's, which is what Ctrl-C saves. Rows already logged past that
+            # checkpoint, and a best policy already saved, are what the resumed run truncates and matches.
             new_state, stats = chunk(state, chunk_index * tc.chunk_iterations)
             ok_agent, ok_stats = fns.check(new_state, stats)
             if not bool(ok_agent) or not all(bool(v) for v in jax.tree.leaves(ok_stats)):
@@ -283,27 +303,32 @@ def run(
                     f"{warm_steps + (chunk_index + 1) * tr.steps_per_chunk}; training stopped; last good "
                     f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}"
                 )
-            state = new_state
-            del prev_state
-            chunk_index += 1
-            done_this_call += 1
-            trained = chunk_index * tr.steps_per_chunk
-            env_steps = warm_steps + trained
+            trained = (chunk_index + 1) * tr.steps_per_chunk
+            steps_now = warm_steps + trained
             wall = wall_before + time.perf_counter() - train_start
             rows = stats_to_rows(stats)
-            sps = (done_this_call * tr.steps_per_chunk * seeds) / max(time.perf_counter() - train_start, 1e-9)
+            sps = ((done_this_call + 1) * tr.steps_per_chunk * seeds) / max(
+                time.perf_counter() - train_start, 1e-9
+            )
             for i, r in enumerate(rows):
-                r.update(env_steps=env_steps, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
-            evaluated = None
-            if chunk_index == total_chunks or (tc.eval_every and trained - last_eval >= tc.eval_every):
-                last_eval = trained
-                last_eval_summary = evaluate_now(env_steps)
-                evaluated = last_eval_summary["per_seed"]
+                r.update(env_steps=steps_now, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
+            summary = None
+            if chunk_index + 1 == total_chunks or (tc.eval_every and trained - last_eval >= tc.eval_every):
+                summary = evaluate_now(new_state.agent, steps_now)
             for i, r in enumerate(rows):  # every row has the eval columns, NaN between evaluations
                 r.update(
-                    {f"eval_{k}": (evaluated[i][k] if evaluated else float("nan")) for k in EVAL_COLUMNS}
+                    {
+                        f"eval_{k}": (summary["per_seed"][i][k] if summary else float("nan"))
+                        for k in EVAL_COLUMNS
+                    }
                 )
             runlog.write(rows)
+            # Commit the chunk.
+            state, chunk_index, env_steps = new_state, chunk_index + 1, steps_now
+            del new_state
+            if summary is not None:
+                last_eval, last_eval_summary = trained, summary
+            done_this_call += 1
             rows_out.extend(rows)
             if (
                 tc.checkpoint_every
@@ -337,7 +362,7 @@ def run(
         return RunResult(run_dir, {}, None, rows_out, compile_s, train_s, interrupted)
 
     # The last chunk always evaluates; a resumed run that was already complete evaluates here.
-    final = last_eval_summary if last_eval_summary is not None else evaluate_now(env_steps)
+    final = last_eval_summary if last_eval_summary is not None else evaluate_now(state.agent, env_steps)
     save(env_steps)
     best_step = ckpt.best()
     best = ckpt.meta(best_step, best=True) if best_step is not None else None
@@ -351,6 +376,38 @@ def run(
     ckpt.close()
     runlog.close()
     return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
+
+
+def _check_saved(run_dir: Path, config: Config, seeds: int) -> None:
+    """Refuse to resume ``run_dir`` with another config or seed count than it was started with."""
+    if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
+        raise ResumeError(f"{run_dir}: not a run folder (config.yaml or run.json missing)")
+    saved = cfglib.load(run_dir / "config.yaml")
+    saved_seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    if saved_seeds != seeds:
+        raise ResumeError(f"{run_dir} was started with {saved_seeds} seed(s), not {seeds}")
+    if saved != config:
+        a, b = _flat(saved.to_dict()), _flat(config.to_dict())
+        diff = [
+            f"{k} ({a.get(k)!r} saved, {b.get(k)!r} given)"
+            for k in sorted(a.keys() | b.keys())
+            if a.get(k) != b.get(k)
+        ]
+        raise ResumeError(
+            f"{run_dir}: the config differs from its saved config.yaml in {', '.join(diff[:4])}"
+            + (f" and {len(diff) - 4} more" if len(diff) > 4 else "")
+            + "; resume with config.load(run_dir / 'config.yaml')"
+        )
+
+
+def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
 
 
 def _latest_checkpoint(run_dir: Path, keep: int) -> int | None:
@@ -422,13 +479,6 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
 
 def main(argv: list[str] | None = None) -> int:
     cfg, run_dir, seeds, resume = parse_args(argv)
-    try:
-        from darcjax.algo import pools as poolslib
-
-        poolslib.check_memory(cfg.pools, 28, 2, copies=seeds)
-    except ValueError as e:
-        print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
-        return 2
     print(
         f"darcjax {__version__} | jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()} | "
         f"run {run_dir} | {cfg.env.arena} | {cfg.agent.algo} | {seeds} seed(s)"
@@ -438,7 +488,7 @@ def main(argv: list[str] | None = None) -> int:
     except NonFiniteError as e:
         print(f"python -m darcjax.train: {e}", file=sys.stderr)
         return 3
-    except ResumeError as e:
+    except (ResumeError, ConfigError, LayoutError) as e:  # refused before the run folder is written
         print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # outside the chunk loop (set-up, compile, final evaluation): nothing saved now

@@ -15,6 +15,7 @@ Everything but the ROS plumbing is :class:`PolicyController`, importable without
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -138,15 +139,26 @@ if rclpy is not None:
             if out.reached:
                 self.get_logger().info("goal reached", once=True)
 
-    def main() -> None:
-        rclpy.init()
-        node = PolicyNode()
-        try:
-            rclpy.spin(node)
-        finally:
-            node.cmd.publish(Twist())  # stop the robot on the way out
-            node.destroy_node()
-            rclpy.shutdown()
 
-    if __name__ == "__main__":
-        main()
+def main() -> int:
+    """Run the node until shut down; without ROS 2 say so on one line and return 1 (nothing to run)."""
+    if rclpy is None:
+        print(
+            "examples/ros2_policy_node.py needs ROS 2 (rclpy, with geometry_msgs, nav_msgs and sensor_msgs): "
+            "source a ROS 2 installation and run it again",
+            file=sys.stderr,
+        )
+        return 1
+    rclpy.init()
+    node = PolicyNode()
+    try:
+        rclpy.spin(node)
+    finally:
+        node.cmd.publish(Twist())  # stop the robot on the way out
+        node.destroy_node()
+        rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -61,6 +61,11 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
             r"planner\.min_lookahead \(2.0\) must not exceed planner\.lookahead \(0.8\)",
         ),
         ("planner.recovery_steps=-1", r"planner\.recovery_steps: Input should be greater than or equal to 0"),
+        (
+            "pools.excellent_capacity=100",
+            r"^invalid config \S+quick.yaml: pools\.excellent_capacity \(100\) is below the excellent rows of one "
+            r"batch \(agent\.batch_size 256 x pools\.mix_ratio 0\.7 = 179\)",
+        ),
         ("env.base_dynamics=rk4", r"env\.base_dynamics: Input should be 'mjx' or 'unicycle' \(got 'rk4'\)"),
     ],
 )

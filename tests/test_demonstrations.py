@@ -98,6 +98,9 @@ def test_round_trip_and_load_for_config(cfg, demos, saved):
         ("env", "lidar_beams", 16, "observation.lidar_beams: file has 24, config has 16"),
         ("env", "collision_distance", 0.25, "reward.collision_distance: file has 0.2, config has 0.25"),
         ("env", "fixed_linear_velocity", 0.2, "action.fixed_linear_velocity: file has None, config has 0.2"),
+        ("env", "linear_acceleration", 1.0, "action.linear_acceleration: file has 2.5, config has 1.0"),
+        ("env", "angular_acceleration", 1.0, "action.angular_acceleration: file has 3.2, config has 1.0"),
+        ("env", "robot", "burger", "action.wheel_separation: file has 0.287, config has 0.16"),
     ],
 )
 def test_mismatch_refused_naming_the_field(cfg, saved, section, field, value, named):
@@ -105,6 +108,25 @@ def test_mismatch_refused_naming_the_field(cfg, saved, section, field, value, na
     with pytest.raises(ConfigError) as err:
         dm.load_for_config(saved, other)
     assert named in str(err.value)
+
+
+def test_a_file_without_the_command_limits_must_be_re_recorded(cfg, saved, tmp_path):
+    """A file recorded before the acceleration limits and wheel geometry were part of the signature."""
+    with np.load(saved, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    meta = json.loads(str(arrays["metadata"][()]))
+    for k in ("linear_acceleration", "angular_acceleration", "wheel_radius", "wheel_separation"):
+        del meta["action"][k]
+    arrays["metadata"] = np.array(json.dumps(meta, sort_keys=True))
+    old = tmp_path / "old.npz"
+    np.savez(old, **arrays)
+    dm.load(old)  # still a well-formed file
+    with pytest.raises(ConfigError) as err:
+        dm.load_for_config(old, cfg)
+    msg = str(err.value)
+    assert "action.linear_acceleration: missing from the file (config has 2.5)" in msg
+    assert "action.wheel_separation: missing from the file (config has 0.287)" in msg
+    assert "re-record it (python -m darcjax.collect)" in msg
 
 
 def test_corrupt_or_truncated_files_refused(saved, tmp_path):

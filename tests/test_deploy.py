@@ -224,6 +224,19 @@ def _example():
     return mod
 
 
+@pytest.mark.skipif(importlib.util.find_spec("rclpy") is not None, reason="ROS 2 is installed here")
+def test_ros2_example_without_rclpy_says_so_and_exits_1():
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "ros2_policy_node.py")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert r.returncode == 1
+    err = r.stderr.strip()
+    assert len(err.splitlines()) == 1 and "needs ROS 2 (rclpy" in err and r.stdout == ""
+
+
 def test_ros2_example_logic_without_rclpy(export_dir, env, render):
     d, _ = export_dir
     ex = _example()

@@ -80,6 +80,7 @@ def test_every_shipped_config_builds_a_trainer():
             [
                 "pools.ordinary_capacity=100",
                 "pools.excellent_capacity=10",
+                "agent.batch_size=8",
                 "env.num_envs=2",
                 "train.eval_envs=2",
             ],
@@ -98,6 +99,34 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, reference_run):
     a = json.loads((ref_dir / "eval.json").read_text())["final"]
     b = json.loads((d / "eval.json").read_text())["final"]
     assert a == b
+
+
+def test_a_run_killed_between_checkpoints_resumes_on_the_uninterrupted_schedule(tmp_path):
+    # Evaluations every 3 chunks, checkpoints every 2: the run is killed after chunk 3 (evaluated, a best
+    # policy saved) before a checkpoint of it, so the resume starts from chunk 2, replays chunk 3 and must
+    # evaluate at chunks 3 and 6 like the uninterrupted run, matching the best it already holds.
+    sched = ("train.total_env_steps=120", "train.eval_every=60", "train.checkpoint_every=40")
+    ref, d = tmp_path / "ref", tmp_path / "r"
+    run(tiny(*sched), ref, progress=False, log=lambda *_: None)
+    run(tiny(*sched), d, progress=False, log=lambda *_: None, stop_after_chunks=3)
+    steps = sorted(int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit())
+    shutil.rmtree(d / "checkpoints" / str(steps[-1]))  # the checkpoint the kill prevented
+    assert [int(p.name) for p in (d / "best").iterdir() if p.name.isdigit()] == [steps[-1]]
+    run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
+    evaluated = [r["env_steps"] for r in read_metrics(ref) if not np.isnan(r["eval_success_rate"])]
+    assert evaluated == [steps[-1], steps[-1] + 60]
+    _same_rows(_rows(ref), _rows(d))
+    a, b = (json.loads((x / "eval.json").read_text()) for x in (ref, d))
+    assert a["final"] == b["final"] and a["best"]["env_steps"] == b["best"]["env_steps"]
+
+
+def test_resume_with_another_config_is_refused(tmp_path):
+    d = tmp_path / "r"
+    run(tiny(), d, progress=False, log=lambda *_: None, stop_after_chunks=1)
+    with pytest.raises(train.ResumeError, match=r"agent.tau \(0.005 saved, 0.01 given\)"):
+        run(tiny("agent.tau=0.01"), d, resume=True, progress=False, log=lambda *_: None)
+    with pytest.raises(train.ResumeError, match="1 seed"):
+        run(tiny(), d, seeds=2, resume=True, progress=False, log=lambda *_: None)
 
 
 def test_resume_of_a_run_stopped_before_its_first_checkpoint_starts_it_over(tmp_path, reference_run):
@@ -184,6 +213,13 @@ def test_four_cpu_devices_give_the_per_seed_results_of_separate_runs(tmp_path, r
         (["--config", "missing.yaml"], "config file not found: missing.yaml"),
         (["--seeds", "0"], "--seeds must be at least 1"),
         (["--resume", "nowhere"], "not a run folder"),
+        # refused while the run is set up (demonstrations, layouts), before its folder would be made
+        (
+            ["--config", str(ROOT / "configs/peemef_darc.yaml"), "--set", "reward.goal_reward=300"],
+            "recorded for a different setting",
+        ),
+        (["--config", str(ROOT / "configs/corridor_3m.yaml"), "--set", "env.goal_clearance=1.6"], "layout"),
+        (["--seeds", "200", "--set", "pools.max_memory_gb=0.01"], "pools.max_memory_gb"),
     ],
 )
 def test_bad_input_is_one_line_status_2_and_writes_nothing(tmp_path, args, pattern):

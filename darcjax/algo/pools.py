@@ -26,14 +26,12 @@ Conventions (tests check each):
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from darcjax.config import ConfigError, PoolsConfig
+from darcjax.config import ConfigError, PoolsConfig, excellent_count
 
 _QUANTILE_SCALE = 10_000  # P is used in units of 1e-4 so that floor(N * P) is exact in int32
 
@@ -240,11 +238,6 @@ def insert(state: PoolState, transitions: Transition) -> PoolState:
     ordinary = _write(state.ordinary, rows, jnp.ones((n,), bool), state.pinned_ordinary)
     excellent = _write(state.excellent, rows, rows.reward > state.threshold, state.pinned)
     return state.replace(ordinary=ordinary, excellent=excellent)
-
-
-def excellent_count(n: int, mix_ratio: float) -> int:
-    """round(n * M), halves rounded up: the excellent rows of a batch of n."""
-    return int(math.floor(n * mix_ratio + 0.5))
 
 
 def _gather(ring: Ring, idx: jax.Array) -> Transition:
