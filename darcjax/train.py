@@ -69,10 +69,14 @@ class _Compiled:
 
 def compiled(tr: Trainer) -> _Compiled:
     """The trainer's pieces vmapped over a leading seed axis and jitted (``chunk`` takes the unbatched start
-    iteration), plus ``check(state, stats)``: finiteness of the agent and of each chunk statistic."""
+    iteration), plus ``check(state, stats)``: finiteness of the agent and of each chunk statistic (the
+    threshold may be infinite)."""
 
     def check(state: Any, stats: Any) -> Any:
-        return finite(state.agent), jax.tree.map(lambda x: jax.numpy.isfinite(x).all(), stats)
+        ok = jax.tree.map(lambda x: jax.numpy.isfinite(x).all(), stats)
+        # The pools' threshold is +inf before the first re-partition and -inf when all experience counts as
+        # excellent (P = 1): only NaN is a fault there.
+        return finite(state.agent), ok.replace(threshold=~jax.numpy.isnan(stats.threshold).any())
 
     return _Compiled(
         init=jax.jit(jax.vmap(tr.init)),
@@ -211,7 +215,8 @@ def run(
             state = state.replace(pools=tree["pools"])
         else:
             log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
-            state = fns.warmup(state)
+            # The refill's steps are not training steps: the counter stays the checkpoint's.
+            state = fns.warmup(state).replace(env_steps=tree["env_steps"])
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
         if (
@@ -255,13 +260,16 @@ def run(
     rows_out: list[dict] = []
     train_start = time.perf_counter()
     done_this_call = 0
+    committed_wall = (
+        wall_before  # training wall time up to the last committed chunk (what a checkpoint keeps)
+    )
 
     def save(step_no: int) -> None:
         meta = {
             "env_steps": step_no,
             "chunk": chunk_index,
             "best_success": best_success,
-            "wall_s": wall_before + time.perf_counter() - train_start,
+            "wall_s": committed_wall,
             "pools_included": with_pools,
             "seeds": seeds,
             "last_eval": last_eval,
@@ -277,8 +285,9 @@ def run(
         summary = summarize(out)
         summary["per_seed"] = summarize_per_seed(out)
         if summary["success_rate"] > best_success:
-            best_success = summary["success_rate"]
+            # Saved before the score is raised: a Ctrl-C in the write leaves the score the saved policy's.
             ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **{k: v for k, v in summary.items()}})
+            best_success = summary["success_rate"]
         return summary
 
     interrupted = False
@@ -323,19 +332,26 @@ def run(
                     }
                 )
             runlog.write(rows)
-            # Commit the chunk.
-            state, chunk_index, env_steps = new_state, chunk_index + 1, steps_now
-            del new_state
-            if summary is not None:
-                last_eval, last_eval_summary = trained, summary
-            done_this_call += 1
-            rows_out.extend(rows)
-            if (
+            ckpt_due = bool(
                 tc.checkpoint_every
                 and trained - last_ckpt >= tc.checkpoint_every
-                and chunk_index < total_chunks
-            ):
-                last_ckpt = trained
+                and chunk_index + 1 < total_chunks
+            )
+            # Commit the chunk in one assignment (CPython runs no signal handler inside it).
+            state, chunk_index, env_steps, last_eval, last_ckpt, committed_wall = (
+                new_state,
+                chunk_index + 1,
+                steps_now,
+                trained if summary is not None else last_eval,
+                trained if ckpt_due else last_ckpt,
+                wall_before + time.perf_counter() - train_start,
+            )
+            del new_state
+            if summary is not None:
+                last_eval_summary = summary
+            done_this_call += 1
+            rows_out.extend(rows)
+            if ckpt_due:
                 save(env_steps)
             if bar is not None:
                 rates = [r["success_rate"] for r in rows if not np.isnan(r["success_rate"])]

@@ -66,6 +66,7 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
             r"^invalid config \S+quick.yaml: pools\.excellent_capacity \(100\) is below the excellent rows of one "
             r"batch \(agent\.batch_size 256 x pools\.mix_ratio 0\.7 = 179\)",
         ),
+        ("env.num_envs={a: 1}", r"env\.num_envs: Input should be a valid integer \(got \{'a': 1\}\)"),
         ("env.base_dynamics=rk4", r"env\.base_dynamics: Input should be 'mjx' or 'unicycle' \(got 'rk4'\)"),
     ],
 )

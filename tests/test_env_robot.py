@@ -93,6 +93,18 @@ def test_full_chain_waffle_and_burger():
     np.testing.assert_allclose(out, [0.2, 0.0], rtol=1e-6)
 
 
+def test_the_executed_command_stays_inside_the_wheel_envelope():
+    # waffle turning at (0.13, 0.9) (demand 0.13 + 0.9 * 0.1435 = 0.259 <= 0.26), then full forward, straight:
+    # the acceleration limit gives (0.26, 0.9 - 0.32 = 0.58), demand 0.26 + 0.58 * 0.1435 = 0.34323 > 0.26,
+    # so it is scaled by 0.26 / 0.34323 along its curvature.
+    out = np.asarray(rb.command(jnp.array([1.0, 0.0]), jnp.array([0.13, 0.9]), WAFFLE, EnvConfig()))
+    scale = 0.26 / (0.26 + 0.58 * 0.1435)
+    np.testing.assert_allclose(out, [0.26 * scale, 0.58 * scale], rtol=1e-5)
+    assert (
+        np.abs(np.asarray(rb.wheel_speeds(jnp.asarray(out), WAFFLE))).max() <= WAFFLE.max_wheel_speed + 1e-4
+    )
+
+
 def test_command_chain_takes_a_batch_like_a_vmap():
     prof = WAFFLE
     cfg = EnvConfig()

@@ -120,6 +120,31 @@ def test_a_run_killed_between_checkpoints_resumes_on_the_uninterrupted_schedule(
     assert a["final"] == b["final"] and a["best"]["env_steps"] == b["best"]["env_steps"]
 
 
+def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
+    # Pools left out of the checkpoints (over checkpoint_pools_max_mb): the resume refills them with random
+    # transitions, whose steps are not training steps, so the run logs and ends at the reference's steps.
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    cfg = tiny("train.checkpoint_pools_max_mb=0")
+    run(cfg, d, progress=False, log=lambda *_: None, stop_after_chunks=2)
+    notes = []
+    run(cfg, d, resume=True, progress=False, log=notes.append)
+    assert any("refilling" in n for n in notes)
+    assert [r["env_steps"] for r in read_metrics(d)] == [r["env_steps"] for r in read_metrics(ref_dir)]
+    want = json.loads((ref_dir / "eval.json").read_text())["final"]["env_steps"]
+    assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == want
+    # resuming the finished run refills the pools again and re-evaluates at the same step
+    run(cfg, d, resume=True, progress=False, log=lambda *_: None)
+    assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == want
+
+
+def test_an_infinite_threshold_is_not_a_fault(tmp_path):
+    # P = 1 counts all stored experience as excellent: the threshold is -inf, a valid value, not a NaN stop.
+    result = run(tiny("pools.excellent_quantile=1.0"), tmp_path / "r", progress=False, log=lambda *_: None)
+    assert result.final["episodes"] == 4
+    assert all(r["threshold"] == -np.inf for r in result.rows)
+
+
 def test_resume_with_another_config_is_refused(tmp_path):
     d = tmp_path / "r"
     run(tiny(), d, progress=False, log=lambda *_: None, stop_after_chunks=1)

@@ -51,7 +51,9 @@ class CommandLimiter:
 
     def __call__(self, command: ArrayLike) -> np.ndarray:
         """(2,) float32 (v m/s, w rad/s) to send."""
-        out = acceleration_limit(wheel_envelope(command, self.limits), self.previous, self.limits)
+        # The simulator's chain (darcjax.env.robot.command): envelope, acceleration limit, envelope again.
+        limited = acceleration_limit(wheel_envelope(command, self.limits), self.previous, self.limits)
+        out = wheel_envelope(limited, self.limits)
         self.previous = out
         return out.copy()
 

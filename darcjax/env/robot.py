@@ -8,6 +8,9 @@ The chain, applied every control step (all in float32, jit/vmap-safe):
    ``|v| + |w| L / 2 <= v_max``; commands outside are scaled down by one factor, which keeps the curvature
    ``w / v`` (the path the policy asked for) and slows down along it.
 3. ``acceleration_limit``: each of v and w moves at most ``a * control_dt`` from the previous command.
+4. ``wheel_envelope`` again: clipping v and w separately can leave the envelope (speeding up while a turn
+   unwinds), and the wheels' bound is hard, so the executed command is scaled back into it; only then may a
+   step exceed the acceleration limit (a deceleration along the same curvature).
 
 Numbers are platform.md's (ROBOTIS e-manual); the hull radius is Nav2's ``robot_radius``.
 """
@@ -101,9 +104,10 @@ def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: En
         action, robot.max_linear_velocity, angular_range(robot, env), env.fixed_linear_velocity
     )
     target = wheel_envelope(target, robot)
-    return acceleration_limit(
+    limited = acceleration_limit(
         target, previous, env.linear_acceleration, env.angular_acceleration, env.control_dt
     )
+    return wheel_envelope(limited, robot)
 
 
 def wheel_speeds(command: jax.Array, robot: RobotProfile) -> jax.Array:
