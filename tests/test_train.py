@@ -120,6 +120,26 @@ def test_a_run_killed_between_checkpoints_resumes_on_the_uninterrupted_schedule(
     assert a["final"] == b["final"] and a["best"]["env_steps"] == b["best"]["env_steps"]
 
 
+def test_ctrl_c_during_an_evaluation_keeps_the_chunk_out_and_the_resume_replays_it(
+    tmp_path, reference_run, monkeypatch
+):
+    # Ctrl-C in the first evaluation (after chunk 2): the chunk is not committed, so the checkpoint is chunk
+    # 1's and the resumed run replays chunk 2 with its evaluation, ending exactly as the reference.
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    real = train.evaluate_agent
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(train, "evaluate_agent", interrupted)
+    assert run(tiny(), d, progress=False, log=lambda *_: None).interrupted
+    monkeypatch.setattr(train, "evaluate_agent", real)
+    assert [r["env_steps"] for r in read_metrics(d)] == [r["env_steps"] for r in read_metrics(ref_dir)][:1]
+    run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
+    _same_rows(_rows(ref_dir), _rows(d))
+
+
 def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
     # Pools left out of the checkpoints (over checkpoint_pools_max_mb): the resume refills them with random
     # transitions, whose steps are not training steps, so the run logs and ends at the reference's steps.
