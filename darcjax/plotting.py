@@ -2,8 +2,9 @@
 mean and spread over seeds), the observation, the reward terms, the wheel envelope and env throughput
 (matplotlib, Agg-safe).
 
-Every function draws into a given ``matplotlib.axes.Axes`` and returns it; nothing here imports pyplot, so
-``fig = matplotlib.figure.Figure(); ax = fig.add_subplot(); ...; fig.savefig("x.png")`` works headless.
+``draw_*`` functions draw into a given ``matplotlib.axes.Axes`` and return it; ``plot_*`` functions draw
+into ``ax`` or a new Figure, save it to ``path`` if given, and return the Figure. Nothing here imports pyplot,
+so ``fig = matplotlib.figure.Figure(); ax = fig.add_subplot(); ...; fig.savefig("x.png")`` works headless.
 Units: metres, radians.
 """
 

@@ -2,8 +2,8 @@
 
 darcjax.env.robot applies, every control step: the wheel envelope (|v| + |w| L / 2 <= r * max wheel speed;
 outside it v and w shrink by one factor, keeping the curvature), then the acceleration limit (each of v and w
-moves at most a * control_dt from the previous command). The policy was trained on commands that went through
-both, so a deployment that wants the simulator's dynamics passes each mapped command through
+moves at most a * control_dt from the previous command), then the envelope again (the wheels' bound is hard).
+The policy was trained on commands that went through all three, so a deployment that wants the simulator's dynamics passes each mapped command through
 :class:`CommandLimiter`, once per control period of ``limits.control_dt`` s.
 """
 
