@@ -310,7 +310,9 @@ def run(
                 raise NonFiniteError(
                     f"non-finite {what} in the chunk ending at env step "
                     f"{warm_steps + (chunk_index + 1) * tr.steps_per_chunk}; training stopped; last good "
-                    f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}"
+                    f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}; a resume "
+                    "replays the same steps and stops here again on this device: start a new run with a "
+                    "changed config (lower agent.critic_lr / agent.actor_lr, say)"
                 )
             trained = (chunk_index + 1) * tr.steps_per_chunk
             steps_now = warm_steps + trained

@@ -295,7 +295,7 @@ def test_non_finite_stops_with_a_clear_message(tmp_path):
         ]
     )
     assert p.returncode == 3, p.stderr
-    assert "non-finite" in p.stderr and "env step" in p.stderr
+    assert "non-finite" in p.stderr and "env step" in p.stderr and "start a new run" in p.stderr
     assert not (d / "eval.json").exists()
 
 
