@@ -127,7 +127,10 @@ def signature(config: Config) -> dict[str, dict[str, Any]]:
             "fixed_linear_velocity": ec.fixed_linear_velocity,
             "mapping": "v = (a0 + 1) / 2 * v_max (or the fixed velocity), w = a1 * w_max",
             # The executed command: the wheel envelope |v| + |w| L / 2 <= r * (v_max / r), then each of v, w
-            # within acceleration * control_dt of the previous command (control_dt is in the reward block).
+            # within acceleration * control_dt of the previous command (control_dt is in the reward block),
+            # then back into the envelope within that limit. Files recorded before that last step lack the
+            # chain's name, so they are refused.
+            "command_chain": "envelope, acceleration limit, envelope fitted within the limit",
             "wheel_radius": prof.wheel_radius,
             "wheel_separation": prof.wheel_separation,
             "linear_acceleration": ec.linear_acceleration,

@@ -216,7 +216,8 @@ def run(
         else:
             log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
             # The refill's steps are not training steps: the counter stays the checkpoint's.
-            state = fns.warmup(state).replace(env_steps=tree["env_steps"])
+            steps = jax.numpy.full_like(tree["env_steps"], int(meta["env_steps"]))
+            state = fns.warmup(state).replace(env_steps=steps)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
         if (
@@ -310,9 +311,13 @@ def run(
                 raise NonFiniteError(
                     f"non-finite {what} in the chunk ending at env step "
                     f"{warm_steps + (chunk_index + 1) * tr.steps_per_chunk}; training stopped; last good "
-                    f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}; a resume "
-                    "replays the same steps and stops here again on this device: start a new run with a "
-                    "changed config (lower agent.critic_lr / agent.actor_lr, say)"
+                    f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}"
+                    + (
+                        "; a resume replays the same steps and stops here again on this device: start a new "
+                        "run with a changed config (lower agent.critic_lr / agent.actor_lr, say)"
+                        if with_pools
+                        else "; checkpoints hold no pools, so a resume refills them and may not stop here again"
+                    )
                 )
             trained = (chunk_index + 1) * tr.steps_per_chunk
             steps_now = warm_steps + trained

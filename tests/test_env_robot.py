@@ -93,16 +93,34 @@ def test_full_chain_waffle_and_burger():
     np.testing.assert_allclose(out, [0.2, 0.0], rtol=1e-6)
 
 
-def test_the_executed_command_stays_inside_the_wheel_envelope():
+def test_the_executed_command_is_fitted_into_the_envelope_within_the_acceleration_limit():
     # waffle turning at (0.13, 0.9) (demand 0.13 + 0.9 * 0.1435 = 0.259 <= 0.26), then full forward, straight:
-    # the acceleration limit gives (0.26, 0.9 - 0.32 = 0.58), demand 0.26 + 0.58 * 0.1435 = 0.34323 > 0.26,
-    # so it is scaled by 0.26 / 0.34323 along its curvature.
+    # the acceleration limit gives (0.26, 0.9 - 0.32 = 0.58), demand 0.34323 > 0.26; v gives way to
+    # 0.26 - 0.58 * 0.1435 = 0.17677 and the turn is kept.
     out = np.asarray(rb.command(jnp.array([1.0, 0.0]), jnp.array([0.13, 0.9]), WAFFLE, EnvConfig()))
-    scale = 0.26 / (0.26 + 0.58 * 0.1435)
-    np.testing.assert_allclose(out, [0.26 * scale, 0.58 * scale], rtol=1e-5)
-    assert (
-        np.abs(np.asarray(rb.wheel_speeds(jnp.asarray(out), WAFFLE))).max() <= WAFFLE.max_wheel_speed + 1e-4
-    )
+    np.testing.assert_allclose(out, [0.26 - 0.58 * 0.1435, 0.58], rtol=1e-5)
+    # v cannot give way enough (linear step 0.02): from (0.24, 0.1) full forward and left, the envelope
+    # target (0.1297, 0.9080) is limited to (0.22, 0.42), demand 0.28027; v stops at its bound 0.22, then
+    # w gives way to (0.26 - 0.22) / 0.1435 = 0.27875.
+    slow = EnvConfig(linear_acceleration=0.2)
+    out = np.asarray(rb.command(jnp.array([1.0, 1.0]), jnp.array([0.24, 0.1]), WAFFLE, slow))
+    np.testing.assert_allclose(out, [0.22, 0.04 / 0.1435], rtol=1e-5)
+
+
+def test_the_command_chain_keeps_both_limits_from_any_feasible_previous_command():
+    rng = np.random.default_rng(5)
+    for prof, cfg in ((WAFFLE, EnvConfig()), (BURGER, EnvConfig(linear_acceleration=0.3))):
+        actions = jnp.asarray(rng.uniform(-1, 1, (4096, 2)), jnp.float32)
+        prev = rb.command(
+            jnp.asarray(rng.uniform(-1, 1, (4096, 2)), jnp.float32), jnp.zeros((4096, 2)), prof, cfg
+        )
+        for _ in range(3):  # a few steps of random commands from feasible states
+            out = rb.command(actions, prev, prof, cfg)
+            wheels = np.abs(np.asarray(rb.wheel_speeds(out, prof)))
+            assert wheels.max() <= prof.max_wheel_speed * (1 + 1e-5)
+            step = np.array([cfg.linear_acceleration, cfg.angular_acceleration]) * cfg.control_dt
+            assert (np.abs(np.asarray(out - prev)) <= step * (1 + 1e-5) + 1e-7).all()
+            prev, actions = out, jnp.asarray(rng.uniform(-1, 1, (4096, 2)), jnp.float32)
 
 
 def test_command_chain_takes_a_batch_like_a_vmap():

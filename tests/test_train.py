@@ -142,7 +142,8 @@ def test_ctrl_c_during_an_evaluation_keeps_the_chunk_out_and_the_resume_replays_
 
 def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
     # Pools left out of the checkpoints (over checkpoint_pools_max_mb): the resume refills them with random
-    # transitions, whose steps are not training steps, so the run logs and ends at the reference's steps.
+    # transitions, whose steps are not training steps. Rows and the final step follow the chunk count either
+    # way; the state's own counter is what resuming the finished run (last check) evaluates and saves at.
     ref_dir, _ = reference_run
     d = tmp_path / "r"
     cfg = tiny("train.checkpoint_pools_max_mb=0")

@@ -4,7 +4,7 @@ Importing this package needs torch and numpy only (onnxruntime for ``backend="on
 weights); it never imports jax, flax, mujoco or the simulator.
 
     policy = load_policy("exported/NAME")             # a torch module; backend="onnx" for onnxruntime
-    limiter = policy.limiter()                         # wheel envelope + acceleration limit, from rest
+    limiter = policy.limiter()                         # wheel envelope and acceleration limit, from rest
     obs = policy.observation(scan.ranges, scan.angle_min, scan.angle_increment, scan.range_min,
                              scan.range_max, goal_xy_robot, v, w)
     v, w = limiter(policy.act(obs))                    # what the simulator would have driven
@@ -13,7 +13,7 @@ weights); it never imports jax, flax, mujoco or the simulator.
 simulator's wheel envelope and acceleration limit given the previous command.
 """
 
-from darcjax.deploy.limits import CommandLimiter, acceleration_limit, wheel_envelope
+from darcjax.deploy.limits import CommandLimiter, acceleration_limit, fit_envelope, wheel_envelope
 from darcjax.deploy.observation import DEFAULT_OBSERVATION, beam_ranges, goal_features, scan_to_observation
 from darcjax.deploy.policy import OnnxPolicy, TorchPolicy, load_policy
 from darcjax.deploy.spec import FORMAT_VERSION, ExportError, PolicySpec, read_spec
@@ -27,6 +27,7 @@ __all__ = [
     "PolicySpec",
     "TorchPolicy",
     "acceleration_limit",
+    "fit_envelope",
     "beam_ranges",
     "goal_features",
     "load_policy",

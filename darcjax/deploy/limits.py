@@ -2,8 +2,9 @@
 
 darcjax.env.robot applies, every control step: the wheel envelope (|v| + |w| L / 2 <= r * max wheel speed;
 outside it v and w shrink by one factor, keeping the curvature), then the acceleration limit (each of v and w
-moves at most a * control_dt from the previous command), then the envelope again (the wheels' bound is hard).
-The policy was trained on commands that went through all three, so a deployment that wants the simulator's dynamics passes each mapped command through
+moves at most a * control_dt from the previous command), then back into the envelope without leaving the
+acceleration limit (|v| gives way first, then |w|). The policy was trained on commands that went through all
+three, so a deployment that wants the simulator's dynamics passes each mapped command through
 :class:`CommandLimiter`, once per control period of ``limits.control_dt`` s.
 """
 
@@ -34,6 +35,22 @@ def acceleration_limit(command: ArrayLike, previous: ArrayLike, limits: LimitsSp
     return np.clip(np.asarray(command, np.float32), prev - step, prev + step).astype(np.float32)
 
 
+def fit_envelope(command: ArrayLike, previous: ArrayLike, limits: LimitsSpec) -> np.ndarray:
+    """(v, w) (2,) inside the acceleration box around ``previous`` moved into the wheel envelope without
+    leaving the box: |v| gives way first, then |w| (``darcjax.env.robot.fit_envelope``); float32."""
+    c, prev = np.asarray(command, np.float32), np.asarray(previous, np.float32)
+    limit = np.float32(limits.wheel_radius * limits.max_wheel_speed)
+    half = np.float32(0.5 * limits.wheel_separation)
+    step = np.array(
+        [limits.linear_acceleration * limits.control_dt, limits.angular_acceleration * limits.control_dt],
+        np.float32,
+    )
+    nearest0 = np.abs(np.clip(np.float32(0.0), prev - step, prev + step))
+    v = np.sign(c[0]) * np.maximum(np.minimum(np.abs(c[0]), limit - half * np.abs(c[1])), nearest0[0])
+    w = np.sign(c[1]) * np.maximum(np.minimum(np.abs(c[1]), (limit - np.abs(v)) / half), nearest0[1])
+    return np.array([v, w], np.float32)
+
+
 class CommandLimiter:
     """Applies the wheel envelope and the acceleration limit like the simulator, remembering the last command.
 
@@ -51,11 +68,11 @@ class CommandLimiter:
 
     def __call__(self, command: ArrayLike) -> np.ndarray:
         """(2,) float32 (v m/s, w rad/s) to send."""
-        # The simulator's chain (darcjax.env.robot.command): envelope, acceleration limit, envelope again.
+        # The simulator's chain (darcjax.env.robot.command): envelope, acceleration limit, fit to the envelope.
         limited = acceleration_limit(wheel_envelope(command, self.limits), self.previous, self.limits)
-        out = wheel_envelope(limited, self.limits)
+        out = fit_envelope(limited, self.previous, self.limits)
         self.previous = out
         return out.copy()
 
 
-__all__ = ["CommandLimiter", "acceleration_limit", "wheel_envelope"]
+__all__ = ["CommandLimiter", "acceleration_limit", "fit_envelope", "wheel_envelope"]

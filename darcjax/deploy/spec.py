@@ -114,7 +114,8 @@ class ActionSpec:
 class LimitsSpec:
     """What the simulator applies after the mapping, every ``control_dt`` s: the wheel envelope
     |v| + |w| L / 2 <= wheel_radius * max_wheel_speed (scaling v and w by one factor), then v and w each
-    move at most (linear, angular)_acceleration * control_dt from the previous command."""
+    move at most (linear, angular)_acceleration * control_dt from the previous command, then the command is
+    brought back into the envelope within that limit (|v| gives way first, then |w|)."""
 
     wheel_radius: float
     wheel_separation: float

@@ -8,9 +8,10 @@ The chain, applied every control step (all in float32, jit/vmap-safe):
    ``|v| + |w| L / 2 <= v_max``; commands outside are scaled down by one factor, which keeps the curvature
    ``w / v`` (the path the policy asked for) and slows down along it.
 3. ``acceleration_limit``: each of v and w moves at most ``a * control_dt`` from the previous command.
-4. ``wheel_envelope`` again: clipping v and w separately can leave the envelope (speeding up while a turn
-   unwinds), and the wheels' bound is hard, so the executed command is scaled back into it; only then may a
-   step exceed the acceleration limit (a deceleration along the same curvature).
+4. ``fit_envelope``: clipping v and w separately can leave the envelope (speeding up while a turn unwinds);
+   the wheels' bound is hard, so the command is brought back into it without leaving the acceleration limit:
+   first |v| gives way, then |w| (the turn is kept over the speed). The previous command satisfies both
+   limits, so such a command always exists.
 
 Numbers are platform.md's (ROBOTIS e-manual); the hull radius is Nav2's ``robot_radius``.
 """
@@ -97,6 +98,27 @@ def acceleration_limit(
     return jnp.clip(command, previous - step, previous + step)
 
 
+def fit_envelope(
+    command: jax.Array,
+    previous: jax.Array,
+    robot: RobotProfile,
+    linear_accel: float,
+    angular_accel: float,
+    dt: float,
+) -> jax.Array:
+    """(v, w) (..., 2) inside the acceleration box around ``previous`` (..., 2) moved into the wheel envelope
+    without leaving that box: |v| shrinks toward the box's value nearest zero until ``|v| + |w| L/2`` fits,
+    then, if it still does not, |w| does. Unchanged where the command already fits."""
+    limit = robot.wheel_radius * robot.max_wheel_speed
+    half = 0.5 * robot.wheel_separation
+    step = jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+    nearest0 = jnp.abs(jnp.clip(0.0, previous - step, previous + step))  # smallest |x| the box allows
+    v, w = command[..., 0], command[..., 1]
+    v = jnp.sign(v) * jnp.maximum(jnp.minimum(jnp.abs(v), limit - half * jnp.abs(w)), nearest0[..., 0])
+    w = jnp.sign(w) * jnp.maximum(jnp.minimum(jnp.abs(w), (limit - jnp.abs(v)) / half), nearest0[..., 1])
+    return jnp.stack([v, w], axis=-1)
+
+
 def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: EnvConfig) -> jax.Array:
     """The whole chain: action (..., 2) in [-1, 1] and the previous command (..., 2) -> the command (v, w)
     (..., 2)."""
@@ -104,10 +126,8 @@ def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: En
         action, robot.max_linear_velocity, angular_range(robot, env), env.fixed_linear_velocity
     )
     target = wheel_envelope(target, robot)
-    limited = acceleration_limit(
-        target, previous, env.linear_acceleration, env.angular_acceleration, env.control_dt
-    )
-    return wheel_envelope(limited, robot)
+    accel = (env.linear_acceleration, env.angular_acceleration, env.control_dt)
+    return fit_envelope(acceleration_limit(target, previous, *accel), previous, robot, *accel)
 
 
 def wheel_speeds(command: jax.Array, robot: RobotProfile) -> jax.Array:
@@ -124,6 +144,7 @@ __all__ = [
     "action_to_command",
     "angular_range",
     "command",
+    "fit_envelope",
     "profile",
     "wheel_envelope",
     "wheel_speeds",
