@@ -354,9 +354,8 @@ def _format(err: ValidationError, source: str) -> str:
         where = f"{loc}: " if loc else ""
         if e["type"] == "extra_forbidden":
             lines.append(f"{where}unknown key (value {e['input']!r})")
-        elif e["type"] == "value_error" and isinstance(
-            e["input"], dict
-        ):  # across fields: named in the message
+        elif e["type"] == "value_error" and isinstance(e["input"], dict):
+            # A check across fields: its message names them and their values.
             lines.append(e["msg"].removeprefix("Value error, "))
         else:
             lines.append(f"{where}{e['msg'].removeprefix('Value error, ')} (got {e['input']!r})")

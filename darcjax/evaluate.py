@@ -20,7 +20,6 @@ import jax
 import numpy as np
 
 from darcjax import cli
-from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
@@ -37,13 +36,12 @@ def load_checkpoint(
     ``last`` and ``log`` says so.
     """
     from darcjax.algo import make_agent
-    from darcjax.env.navigation import OBS_EXTRA
+    from darcjax.env.navigation import observation_size
+    from darcjax.train import read_run
 
     run_dir = Path(run_dir)
-    cfg = cfglib.load(run_dir / "config.yaml")
-    seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
-    # The observation is the beams plus the goal and motion values (navigation.NavEnv.observation_size).
-    agent = make_agent(cfg.agent, cfg.env.lidar_beams + OBS_EXTRA, 2)
+    cfg, seeds = read_run(run_dir)
+    agent = make_agent(cfg.agent, observation_size(cfg.env), 2)
     template = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
     ck = Checkpoints(run_dir, cfg.train.keep_checkpoints)
     try:

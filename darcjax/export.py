@@ -200,7 +200,7 @@ def export_agent(
     from safetensors.numpy import save_file
 
     from darcjax.deploy.policy import build_module, load_weights
-    from darcjax.env.navigation import OBS_EXTRA  # beams + goal and motion values
+    from darcjax.env.navigation import observation_size
 
     out = Path(out_dir)
     if (out / speclib.SPEC_FILE).exists() and not force:
@@ -210,7 +210,7 @@ def export_agent(
         (out / name).unlink(missing_ok=True)
     tensors, net = policy_tensors(agent_state, cfg.agent.algo, actor)
     src = {"actor": actor, **(source or {})}
-    spec = build_spec(cfg, net, src, obs_size=cfg.env.lidar_beams + OBS_EXTRA, action_size=2)
+    spec = build_spec(cfg, net, src, obs_size=observation_size(cfg.env), action_size=2)
     if spec.network.tensor_shapes() != {k: v.shape for k, v in tensors.items()}:
         raise ExportError("agent parameters do not match the config's network sizes")  # a bug, not user error
     save_file(tensors, str(out / speclib.WEIGHTS_FILE), metadata={"format": speclib.FORMAT})

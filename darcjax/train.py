@@ -220,10 +220,9 @@ def run(
             state = fns.warmup(state).replace(env_steps=steps)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
-        if (
-            ckpt.best() is not None
-        ):  # a best saved after this checkpoint: the replay must beat it, not redo it
-            best_success = max(best_success, ckpt.meta(ckpt.best(), best=True)["success_rate"])
+        best_step = ckpt.best()
+        if best_step is not None:  # perhaps saved after this checkpoint: the replay must beat it, not redo it
+            best_success = max(best_success, ckpt.meta(best_step, best=True)["success_rate"])
         wall_before = meta["wall_s"]
         last_eval = meta.get("last_eval", chunk_index * tr.steps_per_chunk)
         last_ckpt = meta.get("last_ckpt", chunk_index * tr.steps_per_chunk)
@@ -261,9 +260,8 @@ def run(
     rows_out: list[dict] = []
     train_start = time.perf_counter()
     done_this_call = 0
-    committed_wall = (
-        wall_before  # training wall time up to the last committed chunk (what a checkpoint keeps)
-    )
+    # Training wall time up to the last committed chunk (what a checkpoint keeps).
+    committed_wall = wall_before
 
     def save(step_no: int) -> None:
         meta = {
@@ -401,12 +399,26 @@ def run(
     return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
 
 
+def read_run(run_dir: str | Path) -> tuple[Config, int]:
+    """(config, seeds) a run folder was started with, from its ``config.yaml`` and ``run.json``. Raises
+    FileNotFoundError naming what is missing, ConfigError for a config this darcjax refuses."""
+    run_dir = Path(run_dir)
+    if not (run_dir / "config.yaml").is_file():
+        raise FileNotFoundError(f"{run_dir}: not a run folder (no config.yaml)")
+    if not (run_dir / "run.json").is_file():
+        raise FileNotFoundError(
+            f"{run_dir}: run.json is missing (the run stopped while it was being created)"
+        )
+    seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    return cfglib.load(run_dir / "config.yaml"), seeds
+
+
 def _check_saved(run_dir: Path, config: Config, seeds: int) -> None:
     """Refuse to resume ``run_dir`` with another config or seed count than it was started with."""
-    if not (run_dir / "config.yaml").is_file() or not (run_dir / "run.json").is_file():
-        raise ResumeError(f"{run_dir}: not a run folder (config.yaml or run.json missing)")
-    saved = cfglib.load(run_dir / "config.yaml")
-    saved_seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    try:
+        saved, saved_seeds = read_run(run_dir)
+    except FileNotFoundError as e:
+        raise ResumeError(str(e)) from None
     if saved_seeds != seeds:
         raise ResumeError(f"{run_dir} was started with {saved_seeds} seed(s), not {seeds}")
     if saved != config:
@@ -472,15 +484,12 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
                 "--resume takes the run's own config and seeds; do not combine it with --config/--set/--out/--seeds"
             )
         run_dir = Path(a.resume)
-        if not (run_dir / "config.yaml").is_file():
-            p.error(f"--resume {run_dir}: not a run folder (no config.yaml)")
         try:
-            cfg = cfglib.load(run_dir / "config.yaml")
+            cfg, seeds = read_run(run_dir)
+        except FileNotFoundError as e:
+            p.error(f"--resume {e}")
         except ConfigError as e:
             p.error(str(e))
-        if not (run_dir / "run.json").is_file():
-            p.error(f"--resume {run_dir}: run.json is missing (the run stopped while it was being created)")
-        seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
         return cfg, run_dir, seeds, True
     path = Path(a.config) if a.config else cfglib.builtin_config_path("quick")
     try:

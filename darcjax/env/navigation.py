@@ -47,6 +47,13 @@ from darcjax.env import robot as robot_lib
 from darcjax.env.layouts import Box, Layout, LayoutError, Obstacle
 
 OBS_EXTRA = 4  # distance to goal, heading error, v, w
+
+
+def observation_size(cfg: EnvConfig) -> int:
+    """Length of the observation of an env built from ``cfg``: its beams, then the OBS_EXTRA values."""
+    return cfg.lidar_beams + OBS_EXTRA
+
+
 PARK = 1000.0  # metres: where unused obstacle slots wait, far beyond any beam
 
 
@@ -589,7 +596,7 @@ def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
         data0=data0,
         bank=StartBank(scan=jnp.zeros((0,)), **{k: jnp.asarray(v) for k, v in arrays.items()}),
         xml=xml,
-        observation_size=cfg.lidar_beams + OBS_EXTRA,
+        observation_size=observation_size(cfg),
     )
     scans = _start_scans(env_obj, arrays)
     bank = env_obj.bank.replace(scan=scans)
