@@ -104,6 +104,45 @@ def time_to_threshold(
     return out
 
 
+def per_seed_summary(rows: Sequence[Mapping[str, Any]], key: str, last: int = 3) -> dict[str, Any]:
+    """Each seed's own end of ``key``, and its spread over seeds.
+
+    Returns ``{"per_seed_final": [...], "final_std": float | None, "last": last, "per_seed_last_mean": [...],
+    "last_mean": float | None, "last_std": float | None}``: per seed (increasing seed order) its last logged
+    value and the mean of its last ``last`` logged values; the means over seeds and their sample standard
+    deviations (ddof 1; None with fewer than two seeds). A seed without any value gives NaN and is left out
+    of the means.
+    """
+    if last < 1:
+        raise ValueError(f"last must be at least 1, got {last}")
+    by_seed: dict[int, list[tuple[float, float]]] = {}
+    for r in rows:
+        v = value(r, key)
+        if not math.isnan(v):
+            by_seed.setdefault(seed_of(r), []).append((value(r, "env_steps"), v))
+    seeds = sorted({seed_of(r) for r in rows})
+    finals, lasts = [], []
+    for s in seeds:
+        vals = [v for _, v in sorted(by_seed.get(s, []))]
+        finals.append(vals[-1] if vals else math.nan)
+        lasts.append(float(np.mean(vals[-last:])) if vals else math.nan)
+
+    def spread(xs: list[float]) -> tuple[float | None, float | None]:
+        x = np.asarray([v for v in xs if not math.isnan(v)], np.float64)
+        return (float(x.mean()) if x.size else None, float(x.std(ddof=1)) if x.size > 1 else None)
+
+    _, final_std = spread(finals)
+    last_mean, last_std = spread(lasts)
+    return {
+        "per_seed_final": finals,
+        "final_std": final_std,
+        "last": last,
+        "per_seed_last_mean": lasts,
+        "last_mean": last_mean,
+        "last_std": last_std,
+    }
+
+
 def threshold_table(
     runs: Mapping[str, Sequence[Mapping[str, Any]]], key: str = "eval_success_rate", threshold: float = 0.9
 ) -> list[dict[str, Any]]:
@@ -136,6 +175,7 @@ def format_threshold_table(table: Sequence[Mapping[str, Any]], key: str = "eval_
 __all__ = [
     "SPREADS",
     "format_threshold_table",
+    "per_seed_summary",
     "seed_curves",
     "threshold_table",
     "time_to_threshold",

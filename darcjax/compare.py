@@ -5,8 +5,10 @@
 
 Reads each run folder's ``metrics.csv`` (every seed of a ``--seeds N`` run) and prints, per run: the seeds,
 the env steps and training wall seconds at which the seed-mean of ``--key`` (default greedy evaluation
-success) first reaches ``--threshold``, each seed's own first env steps there, and the seed-mean at the
-end and at its best. ``--plot`` draws the seed-mean curves with their min-max band. Training wall seconds
+success) first reaches ``--threshold``, each seed's own first env steps there, the seed-mean at the end
+and at its best, and how the seeds spread at the end: the standard deviation over seeds of their final
+values, and the mean and standard deviation over seeds of each seed's mean over its last ``--last``
+evaluations. ``--plot`` draws the seed-mean curves with their min-max band. Training wall seconds
 exclude compilation and include evaluation.
 
 Runs given one label in ``--labels`` are pooled as one arm's seeds, for seeds trained as separate programs
@@ -40,25 +42,47 @@ def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float
 
 
 def compare(
-    runs: Mapping[str, Sequence[Mapping[str, Any]]], key: str = "eval_success_rate", threshold: float = 0.9
+    runs: Mapping[str, Sequence[Mapping[str, Any]]],
+    key: str = "eval_success_rate",
+    threshold: float = 0.9,
+    last: int = 3,
 ) -> list[dict[str, Any]]:
     """One dict per labelled run: :func:`darcjax.analysis.time_to_threshold` of the seed mean, plus
-    ``seeds`` and ``per_seed_env_steps`` (:func:`per_seed_steps`)."""
+    ``seeds``, ``per_seed_env_steps`` (:func:`per_seed_steps`), ``seeds_reached`` (how many of them reach
+    the threshold) and :func:`darcjax.analysis.per_seed_summary` over the last ``last`` evaluations."""
     out = []
     for row in analysis.threshold_table(runs, key, threshold):
-        steps = per_seed_steps(runs[row["run"]], key, threshold)
-        out.append({**row, "seeds": len(steps), "per_seed_env_steps": steps})
+        rows = runs[row["run"]]
+        steps = per_seed_steps(rows, key, threshold)
+        out.append(
+            {
+                **row,
+                "seeds": len(steps),
+                "per_seed_env_steps": steps,
+                "seeds_reached": sum(s is not None for s in steps),
+                **analysis.per_seed_summary(rows, key, last),
+            }
+        )
     return out
 
 
 def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
-    """Markdown: the threshold table with each seed's env steps to the threshold appended."""
+    """Markdown: the threshold table with the seeds' spread and each seed's env steps to the threshold
+    appended (``-``: never reached)."""
+
+    def num(v: float | None) -> str:
+        return "-" if v is None else f"{v:.3f}"
+
     lines = analysis.format_threshold_table(table, key).splitlines()
-    lines[0] += " seeds | each seed's env steps |"
-    lines[1] += " ---: | --- |"
+    last = table[0]["last"] if table else 3
+    lines[0] += f" final std | last-{last} mean (std) | seeds | reached | each seed's env steps |"
+    lines[1] += " ---: | ---: | ---: | ---: | --- |"
     for i, t in enumerate(table):
         each = ", ".join("-" if s is None else f"{s:,}" for s in t["per_seed_env_steps"])
-        lines[2 + i] += f" {t['seeds']} | {each} |"
+        lines[2 + i] += (
+            f" {num(t['final_std'])} | {num(t['last_mean'])} ({num(t['last_std'])}) | {t['seeds']} |"
+            f" {t['seeds_reached']} | {each} |"
+        )
     return "\n".join(lines)
 
 
@@ -72,9 +96,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--labels", nargs="+", help="one label per run (default: the folder names)")
     p.add_argument("--key", default="eval_success_rate", help="metrics.csv column (default: %(default)s)")
     p.add_argument("--threshold", type=float, default=0.9)
+    p.add_argument(
+        "--last", type=int, default=3, help="evaluations per seed averaged at the end (default: %(default)s)"
+    )
     p.add_argument("--plot", help="write the seed-mean curves to this image file")
     p.add_argument("--json", help="write the table as JSON to this file")
     args = p.parse_args(argv)
+    if args.last < 1:
+        p.error(f"--last must be at least 1 (got {args.last})")
     labels = args.labels or [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         p.error(f"{len(labels)} labels for {len(args.runs)} runs")
@@ -108,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{steps[-1] if steps else '-'}); pool finished runs of one config"
             )
         runs.setdefault(label, []).extend(rows)
-    table = compare(runs, args.key, args.threshold)
+    table = compare(runs, args.key, args.threshold, args.last)
     print(format_table(table, args.key))
     if args.json:
         Path(args.json).write_text(json.dumps(table, indent=1))

@@ -6,8 +6,9 @@
 With no arguments it runs the shipped ``quick.yaml`` into ``runs/quick-<time>``. The run folder receives
 ``config.yaml``, ``run.json``, ``metrics.csv``, TensorBoard events under ``tb/``, orbax checkpoints under
 ``checkpoints/`` and ``best/``, and ``eval.json`` at the end. Exit status: 0 done, 2 bad input (nothing
-written), 3 stopped on a non-finite value, 130 interrupted (during training a checkpoint is written first;
-``--resume`` of a run stopped before its first checkpoint starts it over).
+written), 3 stopped on a non-finite value, 130 interrupted by Ctrl-C or SIGTERM (a job scheduler's stop;
+during training a checkpoint is written first; ``--resume`` of a run stopped before its first checkpoint
+starts it over).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass, field
@@ -178,6 +180,13 @@ def run(
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
     log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
+    run_rows = tr.warmup_iterations * config.env.num_envs + num_chunks(config) * tr.steps_per_chunk
+    if run_rows > config.pools.ordinary_capacity:
+        log(
+            f"note: the run stores {run_rows:,} transitions per seed, more than pools.ordinary_capacity "
+            f"{config.pools.ordinary_capacity:,}: the oldest are overwritten from then on (on corridor_3m "
+            "that was measured to undo what the policy had learned; see docs/results.md)"
+        )
     with_pools = pool_mb <= tc.checkpoint_pools_max_mb
     if not with_pools:
         log(f"pools ({pool_mb:.0f} MB) exceed train.checkpoint_pools_max_mb; checkpoints leave them out")
@@ -509,8 +518,21 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     return cfg, run_dir, seeds, False
 
 
+def _interrupt(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     cfg, run_dir, seeds, resume = parse_args(argv)
+    # A scheduler's SIGTERM (SLURM pre-emption, `timeout`) saves a checkpoint as Ctrl-C does.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        return _main(cfg, run_dir, seeds, resume)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _main(cfg: Config, run_dir: Path, seeds: int, resume: bool) -> int:
     print(
         f"darcjax {__version__} | jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()} | "
         f"run {run_dir} | {cfg.env.arena} | {cfg.agent.algo} | {seeds} seed(s)"

@@ -49,6 +49,28 @@ def test_mean_and_per_seed_crossings(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "not reached" in text and "200, 300" in text
     assert plot.stat().st_size > 1000
+    # the ends per seed: a's finals 1.0 and 0.9 (std 0.0707), last-3 means (0.4+0.9+1.0)/3 and
+    # (0.6+0.5+0.9)/3; one seed has no std
+    assert ta["seeds_reached"] == 2 and tb["seeds_reached"] == 0
+    assert ta["per_seed_final"] == pytest.approx([1.0, 0.9])
+    assert ta["final_std"] == pytest.approx(0.1 / 2**0.5)
+    assert ta["per_seed_last_mean"] == pytest.approx([2.3 / 3, 2.0 / 3])
+    assert ta["last_mean"] == pytest.approx(4.3 / 6)
+    assert ta["last_std"] == pytest.approx(0.1 / 2**0.5)
+    assert tb["final_std"] is None and tb["last_mean"] == pytest.approx(1.1 / 3)
+
+
+def test_last_averages_that_many_evaluations_per_seed(tmp_path):
+    # --last 2: seed 0 (0.9 + 1.0) / 2, seed 1 (0.5 + 0.9) / 2; NaN rows between evaluations are skipped
+    a = _rows({0: [(100, 0.4), (150, NAN), (200, 0.9), (300, 1.0)], 1: [(100, 0.6), (200, 0.5), (300, 0.9)]})
+    _write(tmp_path / "a", a)
+    out = tmp_path / "t.json"
+    assert compare.main([str(tmp_path / "a"), "--last", "2", "--json", str(out)]) == 0
+    (t,) = json.loads(out.read_text())
+    assert t["last"] == 2 and t["per_seed_last_mean"] == pytest.approx([0.95, 0.7])
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "a"), "--last", "0"])
+    assert e.value.code == 2
 
 
 def test_bad_folder_and_labels(tmp_path, capsys):

@@ -159,6 +159,16 @@ def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, re
     assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == want
 
 
+def test_a_pool_smaller_than_the_run_is_pointed_out(tmp_path):
+    # TINY: 16 warm-up iterations x 4 envs + 4 chunks x 5 iterations x 4 envs = 144 transitions per seed
+    lines = []
+    run(tiny("pools.ordinary_capacity=143"), tmp_path / "a", progress=False, log=lines.append)
+    assert [x for x in lines if "144 transitions per seed" in x and "ordinary_capacity 143" in x]
+    lines.clear()
+    run(tiny("pools.ordinary_capacity=144"), tmp_path / "b", progress=False, log=lines.append)
+    assert not [x for x in lines if "overwritten" in x]
+
+
 def test_an_infinite_threshold_is_not_a_fault(tmp_path):
     # P = 1 counts all stored experience as excellent: the threshold is -inf, a valid value, not a NaN stop.
     result = run(tiny("pools.excellent_quantile=1.0"), tmp_path / "r", progress=False, log=lambda *_: None)
@@ -199,6 +209,21 @@ def test_ctrl_c_before_training_exits_130_with_one_line(tmp_path, monkeypatch, c
     assert train.main(["--config", str(ROOT / "configs/quick.yaml"), "--out", str(d)]) == 130
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"--resume {d}" in err and "Traceback" not in err
+
+
+def test_sigterm_is_handled_as_ctrl_c_and_the_handler_is_restored(tmp_path, monkeypatch, capsys):
+    # A scheduler's SIGTERM during set-up exits 130 with the resume hint, as Ctrl-C does.
+    def terminated(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # the handler raises before this returns
+        raise AssertionError("SIGTERM was not turned into an interrupt")
+
+    monkeypatch.setattr(train, "run", terminated)
+    before = signal.getsignal(signal.SIGTERM)
+    d = tmp_path / "r"
+    assert train.main(["--config", str(ROOT / "configs/quick.yaml"), "--out", str(d)]) == 130
+    assert f"--resume {d}" in capsys.readouterr().err
+    assert signal.getsignal(signal.SIGTERM) is before
 
 
 def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
@@ -334,6 +359,31 @@ def test_sigkill_then_resume_continues_from_the_last_complete_checkpoint(tmp_pat
     steps = [r["env_steps"] for r in rows]
     assert steps == sorted(steps) and len(set(steps)) == len(steps)
     assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == steps[-1]
+
+
+def test_sigterm_mid_training_saves_a_checkpoint_then_resume_finishes(tmp_path, reference_run):
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    cmd = [sys.executable, "-m", "darcjax.train", "--config", str(ROOT / "configs/quick.yaml")]
+    cmd += [
+        *_sets("train.total_env_steps=400", "train.eval_every=0", "train.checkpoint_every=200"),
+        "--out",
+        str(d),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while time.time() < deadline and not (d / "metrics.csv").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)  # after the first chunk, before the first scheduled checkpoint at 200
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "interrupted: saving a checkpoint" in out + err
+    saved = sorted(int(p.name) for p in (d / "checkpoints").glob("*") if p.name.isdigit())
+    assert saved and saved[-1] < 400
+    p = _cli(["--resume", str(d)])
+    assert p.returncode == 0, p.stderr
+    steps = [r["env_steps"] for r in read_metrics(d)]
+    assert steps == sorted(steps) and len(set(steps)) == len(steps) and steps[-1] >= 400
 
 
 def test_make_train_compiles_a_whole_run():

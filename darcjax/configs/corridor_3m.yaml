@@ -2,7 +2,9 @@
 # for one GPU. peemef_darc.yaml adds the planner's demonstrations (the full method).
 # Departures from the paper's literal constants, each recorded in docs/results.md:
 #   env.max_angular_velocity 0.6 rad/s (the -100 turn-rate cliff starts at 0.6; a saturated actor
-#   otherwise pays it every step) and agent.tau 0.005. The literal setting is paper_literal.yaml.
+#   otherwise pays it every step), agent.tau 0.005, and pools.ordinary_capacity 2.1M instead of 1M (the pool
+#   holds the whole run; overwriting its first million transitions was measured to undo what the policy had
+#   learned). The literal setting is paper_literal.yaml.
 env:
   arena: corridor_3m
   robot: waffle
@@ -18,7 +20,7 @@ agent:
   q_weight: 0.1
   batch_size: 256
 pools:
-  ordinary_capacity: 1000000
+  ordinary_capacity: 2100000  # more than the run's 2.03M transitions (warm-up included) + 2,000 demonstrations
   excellent_capacity: 1000000
   excellent_quantile: 0.1
   mix_ratio: 0.7
