@@ -34,7 +34,15 @@ from darcjax.config import Config, ConfigError
 from darcjax.env.layouts import LayoutError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
 from darcjax.runlog import RunLog
-from darcjax.trainer import Trainer, finite, make_trainer, num_chunks, seed_keys, stats_to_rows
+from darcjax.trainer import (
+    Trainer,
+    finite,
+    make_trainer,
+    num_chunks,
+    seed_keys,
+    stats_to_rows,
+    stored_transitions,
+)
 
 EVAL_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "mean_return")
 
@@ -180,7 +188,7 @@ def run(
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
     log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
-    run_rows = tr.warmup_iterations * config.env.num_envs + num_chunks(config) * tr.steps_per_chunk
+    run_rows = stored_transitions(config)
     if run_rows > config.pools.ordinary_capacity:
         log(
             f"note: the run stores {run_rows:,} transitions per seed, more than pools.ordinary_capacity "

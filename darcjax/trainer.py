@@ -201,6 +201,12 @@ def num_chunks(config: Config) -> int:
     return math.ceil(config.train.total_env_steps / (config.train.chunk_iterations * config.env.num_envs))
 
 
+def stored_transitions(config: Config) -> int:
+    """Transitions one seed's run writes into its pools: the warm-up and every chunk (steps)."""
+    tc, n_envs = config.train, config.env.num_envs
+    return (math.ceil(tc.warmup_transitions / n_envs) + num_chunks(config) * tc.chunk_iterations) * n_envs
+
+
 def make_train(
     config: Config, seeds: int = 1, demonstrations: Transition | None = None
 ) -> Callable[[jax.Array], tuple[TrainState, ChunkStats]]:

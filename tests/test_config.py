@@ -138,3 +138,15 @@ def test_replace_validates():
         c.replace(env={"num_envs": -4})
     with pytest.raises(ConfigError, match="unknown config section"):
         c.replace(nope={"a": 1})
+
+
+@pytest.mark.parametrize("name", ["corridor_3m", "corridor_2m", "maze", "darc_pee", "peemef_darc"])
+def test_shipped_gpu_configs_keep_the_whole_run_in_the_ordinary_pool(name):
+    # Overwriting the first 1M of corridor_3m's 2.03M transitions undid the learned policy (docs/results.md).
+    from darcjax.trainer import stored_transitions
+
+    cfg = cfglib.load(CONFIGS[0].parent / f"{name}.yaml")
+    demos = 2000 if cfg.pools.demonstrations and cfg.pools.demonstrations_into == "ordinary" else 0
+    assert stored_transitions(cfg) + demos <= cfg.pools.ordinary_capacity
+    literal = cfglib.load(CONFIGS[0].parent / "paper_literal.yaml")
+    assert literal.pools.ordinary_capacity == 1_000_000 < stored_transitions(literal)
