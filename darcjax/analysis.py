@@ -35,6 +35,14 @@ def seed_of(row: Mapping[str, Any]) -> int:
     return 0 if math.isnan(s) else int(s)
 
 
+def rows_by_seed(rows: Sequence[Mapping[str, Any]]) -> dict[int, list[Mapping[str, Any]]]:
+    """The rows of each seed (:func:`seed_of`), in increasing seed order, each seed's rows in input order."""
+    groups: dict[int, list[Mapping[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault(seed_of(r), []).append(r)
+    return dict(sorted(groups.items()))
+
+
 def seed_curves(
     rows: Sequence[Mapping[str, Any]], key: str, spread: str = "minmax"
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -115,15 +123,10 @@ def per_seed_summary(rows: Sequence[Mapping[str, Any]], key: str, last: int = 3)
     """
     if last < 1:
         raise ValueError(f"last must be at least 1, got {last}")
-    by_seed: dict[int, list[tuple[float, float]]] = {}
-    for r in rows:
-        v = value(r, key)
-        if not math.isnan(v):
-            by_seed.setdefault(seed_of(r), []).append((value(r, "env_steps"), v))
-    seeds = sorted({seed_of(r) for r in rows})
     finals, lasts = [], []
-    for s in seeds:
-        vals = [v for _, v in sorted(by_seed.get(s, []))]
+    for seed_rows in rows_by_seed(rows).values():
+        points = sorted((value(r, "env_steps"), value(r, key)) for r in seed_rows)
+        vals = [v for _, v in points if not math.isnan(v)]
         finals.append(vals[-1] if vals else math.nan)
         lasts.append(float(np.mean(vals[-last:])) if vals else math.nan)
 
@@ -176,6 +179,7 @@ __all__ = [
     "SPREADS",
     "format_threshold_table",
     "per_seed_summary",
+    "rows_by_seed",
     "seed_curves",
     "threshold_table",
     "time_to_threshold",

@@ -35,10 +35,10 @@ from darcjax.runlog import read_metrics
 
 def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
     """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
-    by_seed: dict[int, list[Mapping[str, Any]]] = {}
-    for r in rows:
-        by_seed.setdefault(analysis.seed_of(r), []).append(r)
-    return [analysis.time_to_threshold(by_seed[s], key, threshold)["env_steps"] for s in sorted(by_seed)]
+    return [
+        analysis.time_to_threshold(seed_rows, key, threshold)["env_steps"]
+        for seed_rows in analysis.rows_by_seed(rows).values()
+    ]
 
 
 def compare(

@@ -240,8 +240,6 @@ def export_run(
     from darcjax.evaluate import load_checkpoint
 
     run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").is_file():
-        raise FileNotFoundError(f"{run_dir}: not a run folder (no config.yaml)")
     cfg, seeds, state, env_steps, loaded = load_checkpoint(run_dir, checkpoint)
     if not 0 <= seed < seeds:
         raise ValueError(f"--seed {seed}: the run has {seeds} seed(s)")

@@ -302,7 +302,7 @@ def run(
         summary["per_seed"] = summarize_per_seed(out)
         if summary["success_rate"] > best_success:
             # Saved before the score is raised: a Ctrl-C in the write leaves the score the saved policy's.
-            ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **{k: v for k, v in summary.items()}})
+            ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **summary})
             best_success = summary["success_rate"]
         return summary
 

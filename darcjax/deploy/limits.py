@@ -25,12 +25,17 @@ def wheel_envelope(command: ArrayLike, limits: LimitsSpec) -> np.ndarray:
     return (c * scale).astype(np.float32)
 
 
-def acceleration_limit(command: ArrayLike, previous: ArrayLike, limits: LimitsSpec) -> np.ndarray:
-    """(v, w) (2,) clipped to within the acceleration limits times control_dt of ``previous`` (2,)."""
-    step = np.array(
+def _accel_step(limits: LimitsSpec) -> np.ndarray:
+    """(2,) float32: the most v (m/s) and w (rad/s) may change in one control period."""
+    return np.array(
         [limits.linear_acceleration * limits.control_dt, limits.angular_acceleration * limits.control_dt],
         np.float32,
     )
+
+
+def acceleration_limit(command: ArrayLike, previous: ArrayLike, limits: LimitsSpec) -> np.ndarray:
+    """(v, w) (2,) clipped to within the acceleration limits times control_dt of ``previous`` (2,)."""
+    step = _accel_step(limits)
     prev = np.asarray(previous, np.float32)
     return np.clip(np.asarray(command, np.float32), prev - step, prev + step).astype(np.float32)
 
@@ -41,10 +46,7 @@ def fit_envelope(command: ArrayLike, previous: ArrayLike, limits: LimitsSpec) ->
     c, prev = np.asarray(command, np.float32), np.asarray(previous, np.float32)
     limit = np.float32(limits.wheel_radius * limits.max_wheel_speed)
     half = np.float32(0.5 * limits.wheel_separation)
-    step = np.array(
-        [limits.linear_acceleration * limits.control_dt, limits.angular_acceleration * limits.control_dt],
-        np.float32,
-    )
+    step = _accel_step(limits)
     nearest0 = np.abs(np.clip(np.float32(0.0), prev - step, prev + step))
     v = np.sign(c[0]) * np.maximum(np.minimum(np.abs(c[0]), limit - half * np.abs(c[1])), nearest0[0])
     w = np.sign(c[1]) * np.maximum(np.minimum(np.abs(c[1]), (limit - np.abs(v)) / half), nearest0[1])

@@ -90,11 +90,16 @@ def wheel_envelope(command: jax.Array, robot: RobotProfile) -> jax.Array:
     return command * scale[..., None]
 
 
+def _accel_step(linear_accel: float, angular_accel: float, dt: float) -> jax.Array:
+    """(2,) the most v (m/s) and w (rad/s) may change in one control period of ``dt`` s."""
+    return jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+
+
 def acceleration_limit(
     command: jax.Array, previous: jax.Array, linear_accel: float, angular_accel: float, dt: float
 ) -> jax.Array:
     """Clip (v, w) (..., 2) to within (linear_accel, angular_accel) * dt of ``previous`` (..., 2)."""
-    step = jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+    step = _accel_step(linear_accel, angular_accel, dt)
     return jnp.clip(command, previous - step, previous + step)
 
 
@@ -111,7 +116,7 @@ def fit_envelope(
     then, if it still does not, |w| does. Unchanged where the command already fits."""
     limit = robot.wheel_radius * robot.max_wheel_speed
     half = 0.5 * robot.wheel_separation
-    step = jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+    step = _accel_step(linear_accel, angular_accel, dt)
     nearest0 = jnp.abs(jnp.clip(0.0, previous - step, previous + step))  # smallest |x| the box allows
     v, w = command[..., 0], command[..., 1]
     v = jnp.sign(v) * jnp.maximum(jnp.minimum(jnp.abs(v), limit - half * jnp.abs(w)), nearest0[..., 0])
