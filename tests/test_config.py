@@ -140,8 +140,8 @@ def test_replace_validates():
         c.replace(nope={"a": 1})
 
 
-@pytest.mark.parametrize("name", ["corridor_3m", "corridor_2m", "maze", "darc_pee", "peemef_darc"])
-def test_shipped_gpu_configs_keep_the_whole_run_in_the_ordinary_pool(name):
+@pytest.mark.parametrize("name", ["quick", "corridor_3m", "corridor_2m", "maze", "darc_pee", "peemef_darc"])
+def test_shipped_configs_keep_the_whole_run_in_the_ordinary_pool(name):
     # Overwriting the first 1M of corridor_3m's 2.03M transitions undid the learned policy (docs/results.md).
     from darcjax.trainer import stored_transitions
 

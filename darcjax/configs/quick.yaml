@@ -12,5 +12,5 @@ train:
   eval_episodes: 256
   checkpoint_every: 51200
 pools:
-  ordinary_capacity: 300000
+  ordinary_capacity: 320000  # holds the whole run (310,848 transitions with the warm-up): nothing is overwritten
   excellent_capacity: 100000

@@ -7,10 +7,15 @@ the arenas.
 import contextlib
 import io
 
+from darcjax.versions import check_installed
+
+# A mismatched mujoco / mujoco-mjx pair fails inside MJX with an AttributeError; say so in one line first.
+check_installed()
+
 # darcjax uses MJX's JAX backend only. At import, mujoco-mjx prints on stdout that its optional Warp backend
 # is missing; kept out, so stdout stays machine-readable (benchmark JSON lines) and errors stay one line.
 with contextlib.redirect_stdout(io.StringIO()):
-    from mujoco import mjx  # noqa: F401
+    from mujoco import mjx  # noqa: F401, E402
 
 from darcjax.env.layouts import ARENAS as LAYOUTS  # noqa: E402
 from darcjax.env.layouts import Layout, LayoutError  # noqa: E402
