@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from darcjax import cli
+from darcjax import cli, compile_cache
 from darcjax import config as cfglib
 from darcjax.config import Config, ConfigError
 
@@ -45,7 +45,9 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list
         "--num-envs", type=int, default=None, help="environments per round (default: env.num_envs)"
     )
     p.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    compile_cache.add_option(p)
     a = p.parse_args(argv)
+    compile_cache.configure(a)
     try:
         cfg = cfglib.load(a.config, a.set)
     except ConfigError as e:

@@ -19,7 +19,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from darcjax import cli
+from darcjax import cli, compile_cache
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
@@ -133,7 +133,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", default="best", help="best (default), last, or an env-step number")
     p.add_argument("--json", help="write the results here")
     p.add_argument("--plot", help="draw a sample of trajectories into this image file")
+    compile_cache.add_option(p)
     a = p.parse_args(argv)
+    compile_cache.configure(a)
     run_dir = Path(a.run)
     if not (run_dir / "config.yaml").is_file():
         p.error(f"--run {run_dir}: not a run folder (no config.yaml)")

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from darcjax import __version__, cli
+from darcjax import __version__, cli, compile_cache
 from darcjax.config import AgentConfig, Config, ConfigError
 from darcjax.deploy import spec as speclib
 from darcjax.deploy.spec import (
@@ -363,7 +363,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--onnx", action="store_true", help="also write policy.onnx")
     p.add_argument("--actor", type=int, choices=(1, 2), help="export this actor alone (no critics)")
     p.add_argument("--force", action="store_true", help="replace an existing export in --out")
+    compile_cache.add_option(p)
     a = p.parse_args(argv)
+    compile_cache.configure(a)
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
     try:

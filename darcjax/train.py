@@ -27,7 +27,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, cli, demonstrations
+from darcjax import __version__, cli, compile_cache, demonstrations
 from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import Config, ConfigError
@@ -494,7 +494,9 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
         "--resume",
         help="continue the run in this folder from its last checkpoint (start it over if it has none)",
     )
+    compile_cache.add_option(p)
     a = p.parse_args(argv)
+    compile_cache.configure(a)
     if a.resume:
         if a.config or a.set or a.out or a.seeds:
             p.error(
