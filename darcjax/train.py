@@ -19,6 +19,7 @@ import shutil
 import signal
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -97,14 +98,76 @@ def compiled(tr: Trainer) -> _Compiled:
     )
 
 
-def shard_seeds(tree: Any, seeds: int) -> Any:
-    """Spread the leading seed axis over all local devices when it divides evenly (else leave as is)."""
+def _seed_sharding(seeds: int) -> NamedSharding | None:
     devices = jax.local_devices()
     if len(devices) < 2 or seeds % len(devices):
+        return None
+    return NamedSharding(Mesh(np.array(devices), ("seeds",)), PartitionSpec("seeds"))
+
+
+def _leaf_sharding(sharding: NamedSharding, x: Any) -> NamedSharding:
+    # An empty array has nothing to split; XLA hands such outputs back replicated, so they go in that way.
+    return sharding if x.size else NamedSharding(sharding.mesh, PartitionSpec())
+
+
+def shard_seeds(tree: Any, seeds: int) -> Any:
+    """Spread the leading seed axis over all local devices when it divides evenly (else leave as is)."""
+    sharding = _seed_sharding(seeds)
+    if sharding is None:
         return tree
-    mesh = Mesh(np.array(devices), ("seeds",))
-    sharding = NamedSharding(mesh, PartitionSpec("seeds"))
-    return jax.device_put(tree, sharding)
+    return jax.device_put(tree, jax.tree.map(lambda x: _leaf_sharding(sharding, x), tree))
+
+
+@dataclass
+class Programs:
+    """The run's XLA executables, compiled side by side (see :func:`compile_programs`)."""
+
+    init: Any
+    warmup: Any
+    chunk: Any
+    evaluate: Any
+    check: Any
+    compile_s: float
+
+
+def compile_programs(fns: _Compiled, keys: jax.Array, seeds: int) -> Programs:
+    """Compile init, warm-up, one chunk (with its finiteness check) and the evaluation at once, each in its own thread (XLA compiles
+    with the GIL released), from abstract shapes: the compile wall is the slowest program's, not the sum.
+    With the persistent compilation cache on (:mod:`darcjax.compile_cache`) a repeated run reads them back.
+    The state's leading seed axis carries :func:`shard_seeds`' sharding, so the executables take it as is."""
+    t0 = time.perf_counter()
+    sharding = _seed_sharding(seeds)
+
+    def placed(x: Any) -> Any:
+        if sharding is None:
+            return x
+        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=_leaf_sharding(sharding, x))
+
+    state = jax.tree.map(placed, jax.eval_shape(fns.init, keys))
+    eval_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
+
+    def chunk_and_check() -> tuple[Any, Any]:
+        lowered = fns.chunk.lower(state, 0)
+        chunk = lowered.compile()
+        # The check takes the chunk's outputs as they come out of it: its shapes and its shardings.
+        outputs = jax.tree.map(
+            lambda info, where: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=where),
+            lowered.out_info,
+            chunk.output_shardings,
+        )
+        return chunk, fns.check.lower(*outputs).compile()
+
+    jobs = {
+        "init": lambda: fns.init.lower(keys).compile(),
+        "warmup": lambda: fns.warmup.lower(state).compile(),
+        "chunk": chunk_and_check,
+        "evaluate": lambda: fns.evaluate.lower(state.agent, eval_keys).compile(),
+    }
+    with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
+        futures = {name: pool.submit(job) for name, job in jobs.items()}
+        done = {name: f.result() for name, f in futures.items()}
+    chunk, check = done.pop("chunk")
+    return Programs(**done, chunk=chunk, check=check, compile_s=time.perf_counter() - t0)
 
 
 def _checkpoint_tree(state: Any, with_pools: bool) -> dict:
@@ -207,8 +270,14 @@ def run(
         resume = False
     ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
 
+    programs = compile_programs(fns, keys, seeds)
+    compile_s = programs.compile_s
+    log(
+        f"compiled in {compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env steps and the "
+        "evaluation, side by side)"
+    )
     t0 = time.perf_counter()
-    state = shard_seeds(fns.init(keys), seeds)
+    state = shard_seeds(programs.init(keys), seeds)
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
@@ -234,7 +303,7 @@ def run(
             log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
             # The refill's steps are not training steps: the counter stays the checkpoint's.
             steps = jax.numpy.full_like(tree["env_steps"], int(meta["env_steps"]))
-            state = fns.warmup(state).replace(env_steps=steps)
+            state = programs.warmup(state).replace(env_steps=steps)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
         best_step = ckpt.best()
@@ -248,17 +317,13 @@ def run(
         log(f"resumed {run_dir} at {meta['env_steps']} env steps (chunk {chunk_index})")
     else:
         runlog = RunLog(run_dir)
-        state = fns.warmup(state)
+        state = programs.warmup(state)
+    state = shard_seeds(
+        state, seeds
+    )  # a restored state comes back unsharded; the programs expect the seed axis spread
     jax.block_until_ready(state)
-
-    chunk = fns.chunk.lower(state, 0).compile()
-    # Compiled here so that the first evaluation's compile does not count as training wall time.
-    evaluate_fn = fns.evaluate.lower(state.agent, _eval_key(tc.seed, 0, seeds)).compile()
-    compile_s = time.perf_counter() - t0
-    log(
-        f"compiled in {compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env steps, "
-        "the evaluation)"
-    )
+    chunk, evaluate_fn = programs.chunk, programs.evaluate
+    log(f"set up in {time.perf_counter() - t0:.1f} s (init, and the warm-up's random steps or the restore)")
 
     total_chunks = num_chunks(config)
     env_steps = int(np.asarray(state.env_steps).ravel()[0])
@@ -314,7 +379,7 @@ def run(
             # schedules are the previous chunk's, which is what Ctrl-C saves. Rows already logged past that
             # checkpoint, and a best policy already saved, are what the resumed run truncates and matches.
             new_state, stats = chunk(state, chunk_index * tc.chunk_iterations)
-            ok_agent, ok_stats = fns.check(new_state, stats)
+            ok_agent, ok_stats = programs.check(new_state, stats)
             if not bool(ok_agent) or not all(bool(v) for v in jax.tree.leaves(ok_stats)):
                 bad = [
                     k
