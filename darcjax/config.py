@@ -55,7 +55,30 @@ class EnvConfig(_Section):
     lidar_min_range: Positive = 0.12
     lidar_max_range: Positive = 3.5
     lidar_noise: NonNegative = 0.01
-    """Standard deviation of Gaussian range noise in metres (training only; evaluation turns it off)."""
+    """Standard deviation of Gaussian range noise in metres, added to every clipped reading (each beam, each
+    step and each episode's first observation), then clipped again. The evaluation env sets it to 0 unless
+    ``python -m darcjax.evaluate --perturb lidar_noise=SIGMA`` asks for it."""
+    beam_dropout: Fraction = 0.0
+    """Probability that a beam returns nothing, drawn for each beam independently at each step and at each
+    episode's first observation (after the noise). A dropped beam reads ``lidar_max_range`` (normalised 1):
+    what the deploy runtime (``darcjax.deploy.scan_to_observation``) makes of a ROS ``inf`` or ``nan``, the
+    LDS-01's no return on dark or glancing surfaces. Collisions do not see it (the ``beams`` rule takes the
+    readings before the drop). 0 (default): off. The evaluation env sets it to 0 unless ``--perturb``."""
+    wheel_speed_scale: tuple[Positive, Positive] = (1.0, 1.0)
+    """(low, high): each episode multiplies the robot's maximum wheel speed, so the wheel envelope
+    ``|v| + |w| L / 2 <= r * max_wheel_speed``, by a factor drawn uniformly from [low, high] (a real robot's
+    motors, battery and load). The action mapping keeps the nominal range, as the exported policy does. One
+    number means that factor every episode; (1, 1) (default): off. The evaluation env turns it off unless
+    ``--perturb``."""
+    acceleration_scale: tuple[Positive, Positive] = (1.0, 1.0)
+    """(low, high): each episode multiplies ``linear_acceleration`` and ``angular_acceleration`` by one factor
+    drawn uniformly from [low, high]. One number: that factor; (1, 1) (default): off, also in evaluation
+    unless ``--perturb``."""
+    control_latency: Annotated[int, Field(ge=0)] = 0
+    """Control steps between a command's computation and its execution: the command executed at a step is the
+    one computed (action mapping, wheel envelope, acceleration limit relative to the last computed command)
+    that many steps earlier; an episode starts with that many stop commands queued. The observation's v, w
+    and the reward are the executed command's. 0 (default): off, also in evaluation unless ``--perturb``."""
     goal_radius: Positive = 0.5
     """Arrival when the distance to the goal is below this (metres)."""
     collision_distance: Positive = 0.2
@@ -96,6 +119,24 @@ class EnvConfig(_Section):
     draws one."""
     layout_seed: int = 0
     """Seed of the host-side generator that builds the bank (start yaws, jitter, goals, random layouts)."""
+
+    @field_validator("wheel_speed_scale", "acceleration_scale", mode="before")
+    @classmethod
+    def _one_factor(cls, v: Any) -> Any:
+        # One number is a range of one value: the same factor every episode.
+        return (v, v) if isinstance(v, int | float) and not isinstance(v, bool) else v
+
+    @field_validator("wheel_speed_scale", "acceleration_scale")
+    @classmethod
+    def _ordered(cls, v: tuple[float, float]) -> tuple[float, float]:
+        if v[0] > v[1]:
+            raise ValueError(f"needs low <= high, got [{v[0]}, {v[1]}]")
+        return v
+
+    @property
+    def randomised_limits(self) -> bool:
+        """Whether episodes draw their own wheel-speed or acceleration factors."""
+        return self.wheel_speed_scale != (1.0, 1.0) or self.acceleration_scale != (1.0, 1.0)
 
     @model_validator(mode="after")
     def _check(self) -> EnvConfig:

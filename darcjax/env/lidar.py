@@ -3,7 +3,9 @@
 Beam i of B points at ``-fov/2 + i * fov / (B - 1)`` rad from the heading (24 beams over pi: -pi/2 ..
 +pi/2). Rays start at the robot's centre, ignore the robot's own body, and see walls and obstacles; a beam
 that hits nothing reads the maximum range. Readings are clipped to [min_range, max_range] (the LDS-01 /
-ROS convention of the paper's setup: out-of-range values become 0.12 or 3.5).
+ROS convention of the paper's setup: out-of-range values become 0.12 or 3.5). :func:`add_noise` and
+:func:`drop_beams` make them a real sensor's: Gaussian range noise, and beams that return nothing (read as the
+maximum range, like the deploy runtime's reading of a ROS ``inf``).
 
 :func:`clearance` is the exact distance from the robot's centre to the nearest wall or obstacle surface
 (analytic signed distance to rotated boxes and discs), independent of where the beams point: the 24 beams
@@ -58,6 +60,15 @@ def add_noise(
     return jnp.clip(noisy, min_range, max_range)
 
 
+def drop_beams(ranges: jax.Array, key: jax.Array, p: float, no_return: float) -> jax.Array:
+    """``ranges`` (..., B) with each reading replaced, independently with probability ``p``, by ``no_return``
+    (what a beam that returns nothing reads). p = 0: unchanged."""
+    if p == 0:
+        return ranges
+    dropped = jax.random.bernoulli(key, p, ranges.shape)
+    return jnp.where(dropped, jnp.asarray(no_return, ranges.dtype), ranges)
+
+
 def clearance(
     xy: jax.Array,
     static_boxes: jax.Array,
@@ -83,4 +94,4 @@ def clearance(
     return jnp.asarray(d, jnp.float32)
 
 
-__all__ = ["add_noise", "beam_angles", "clearance", "scan"]
+__all__ = ["add_noise", "beam_angles", "clearance", "drop_beams", "scan"]

@@ -117,6 +117,12 @@ class EnvState:
     """() m, exact distance from the robot centre to the nearest surface at the end of this step."""
     reward_terms: dict[str, jax.Array]
     """This step's reward terms, keyed by :data:`darcjax.env.reward.TERMS`."""
+    limit_scale: jax.Array | None = None
+    """(2,) this episode's (wheel-speed factor, acceleration factor), drawn at each reset from
+    ``env.wheel_speed_scale`` and ``env.acceleration_scale``; None when neither is randomised."""
+    command_queue: jax.Array | None = None
+    """(env.control_latency, 2) commands (v m/s, w rad/s) computed but not yet executed, oldest first (stop
+    commands after a reset); None without latency."""
 
 
 @struct.dataclass
@@ -373,6 +379,45 @@ class NavEnv:
         extra = jnp.stack([jnp.linalg.norm(delta), heading, command[0], command[1]])
         return jnp.concatenate([ranges / self.config.lidar_max_range, extra]).astype(jnp.float32)
 
+    @property
+    def _randomised(self) -> bool:
+        """Whether reset and step draw random numbers beyond the paper's (dropped beams, episode limits)."""
+        return self.config.beam_dropout > 0 or self.config.randomised_limits
+
+    def _randomise_start(self, obs: jax.Array, key: jax.Array | None) -> tuple[jax.Array, jax.Array | None]:
+        """A new episode's first observation (B + 4,) with its dropped beams, and the episode's limit factors
+        (2,) (None when not randomised). ``key`` None: nothing is randomised, ``obs`` comes back as it is."""
+        c = self.config
+        if key is None:
+            return obs, None
+        k_drop, k_limits = jax.random.split(key)
+        # A dropped beam reads max_range, which the observation divides by max_range.
+        no_return = jnp.float32(c.lidar_max_range) / jnp.float32(c.lidar_max_range)
+        beams = lidar.drop_beams(obs[: c.lidar_beams], k_drop, c.beam_dropout, no_return)
+        obs = jnp.concatenate([beams, obs[c.lidar_beams :]])
+        if not c.randomised_limits:
+            return obs, None
+        lo = jnp.array([c.wheel_speed_scale[0], c.acceleration_scale[0]], jnp.float32)
+        hi = jnp.array([c.wheel_speed_scale[1], c.acceleration_scale[1]], jnp.float32)
+        scale = jnp.clip(lo + (hi - lo) * jax.random.uniform(k_limits, (2,)), lo, hi)  # clip: rounding
+        return obs, scale
+
+    def _empty_queue(self) -> jax.Array | None:
+        """(env.control_latency, 2) stop commands, or None without latency."""
+        n = self.config.control_latency
+        return jnp.zeros((n, 2), jnp.float32) if n else None
+
+    def _execute(self, state: EnvState, action: jax.Array) -> tuple[jax.Array, jax.Array | None]:
+        """(the command (2,) executed this step, the queue after it). Without latency the action's command
+        is executed at once; with it, the oldest queued one, while the action's command (limited relative to
+        the last one computed, as a host-side limiter would) joins the queue."""
+        c = self.config
+        if not c.control_latency:
+            return robot_lib.command(action, state.prev_command, self.robot, c, state.limit_scale), None
+        queue = state.command_queue
+        computed = robot_lib.command(action, queue[-1], self.robot, c, state.limit_scale)
+        return queue[0], jnp.concatenate([queue[1:], computed[None]])
+
     def _sample_start(self, key: jax.Array) -> _Start:
         c, b = self.config, self.bank
         kv, kg, kn = jax.random.split(key, 3)
@@ -432,8 +477,13 @@ class NavEnv:
     # ---- API
     def reset(self, key: jax.Array) -> EnvState:
         """A fresh episode from a random bank variant and goal."""
-        key, k = jax.random.split(key)
+        if self._randomised:
+            key, k, k_start = jax.random.split(key, 3)
+        else:
+            key, k = jax.random.split(key)
+            k_start = None
         s = self._sample_start(k)
+        obs, limit_scale = self._randomise_start(s.obs, k_start)
         data = self._place(self.data0, s, jnp.array(True))
         zero_terms = {t: jnp.float32(0) for t in reward.TERMS}
         return EnvState(
@@ -441,8 +491,8 @@ class NavEnv:
             goal=s.goal,
             step=jnp.int32(0),
             prev_command=jnp.zeros(2, jnp.float32),
-            obs=s.obs,
-            final_obs=s.obs,
+            obs=obs,
+            final_obs=obs,
             reward=jnp.float32(0),
             terminated=jnp.array(False),
             truncated=jnp.array(False),
@@ -452,6 +502,8 @@ class NavEnv:
             variant=s.variant,
             clearance=self.clearance(s.qpos[:2], s.obstacles),
             reward_terms=zero_terms,
+            limit_scale=limit_scale,
+            command_queue=self._empty_queue(),
         )
 
     def reset_batch(self, key: jax.Array, n: int) -> EnvState:
@@ -461,8 +513,13 @@ class NavEnv:
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Apply ``action`` (2,) in [-1, 1] for one control period; finished episodes restart inside."""
         c, rc = self.config, self.reward_config
-        key, k_noise, k_reset = jax.random.split(state.key, 3)
-        cmd = robot_lib.command(action, state.prev_command, self.robot, c)
+        if self._randomised:
+            key, k_noise, k_reset, k_rand = jax.random.split(state.key, 4)
+            k_drop, k_start = jax.random.split(k_rand)
+        else:  # the paper's draws alone, so episodes without randomisation stay as they were
+            key, k_noise, k_reset = jax.random.split(state.key, 3)
+            k_drop = k_start = None
+        cmd, queue = self._execute(state, action)
         data = self.physics(state.data, cmd)
         pose = data.qpos[:3]
         ranges = lidar.add_noise(
@@ -470,6 +527,8 @@ class NavEnv:
         )
         clear = self.clearance(pose[:2], state.obstacles)
         d_min = clear if c.collision_rule == "clearance" else jnp.min(ranges)
+        # After d_min: a beam that returns nothing blinds the policy, not the collision.
+        ranges = lidar.drop_beams(ranges, k_drop, c.beam_dropout, c.lidar_max_range)
         d_prev = jnp.linalg.norm(state.goal - state.data.qpos[:2])
         d_next = jnp.linalg.norm(state.goal - pose[:2])
         final_obs = self.observe(ranges, pose, state.goal, cmd)
@@ -485,6 +544,7 @@ class NavEnv:
         done = terminated | truncated
 
         s = self._sample_start(k_reset)
+        start_obs, start_scale = self._randomise_start(s.obs, k_start)
         m = state.metrics
         ret = m.running_return + r
         path = m.running_path_length + jnp.linalg.norm(pose[:2] - state.data.qpos[:2])
@@ -511,7 +571,7 @@ class NavEnv:
             goal=keep(s.goal, state.goal),
             step=jnp.where(done, 0, steps).astype(jnp.int32),
             prev_command=jnp.where(done, 0.0, cmd),
-            obs=keep(s.obs, final_obs),
+            obs=keep(start_obs, final_obs),
             final_obs=final_obs,
             reward=r,
             terminated=terminated,
@@ -522,6 +582,8 @@ class NavEnv:
             variant=keep(s.variant, state.variant),
             clearance=clear,
             reward_terms=terms,
+            limit_scale=None if start_scale is None else keep(start_scale, state.limit_scale),
+            command_queue=None if queue is None else jnp.where(done, 0.0, queue),
         )
 
 

@@ -13,6 +13,10 @@ The chain, applied every control step (all in float32, jit/vmap-safe):
    first |v| gives way, then |w| (the turn is kept over the speed). The previous command satisfies both
    limits, so such a command always exists.
 
+Steps 2-4 take an optional per-episode ``scale`` (2,) = (wheel-speed factor, acceleration factor) of a robot
+that differs from its nominal profile (``env.wheel_speed_scale``, ``env.acceleration_scale``): the envelope's
+``max_wheel_speed`` and both accelerations are multiplied by them. Without it the chain is the nominal one.
+
 Numbers are platform.md's (ROBOTIS e-manual); the hull radius is Nav2's ``robot_radius``.
 """
 
@@ -82,24 +86,43 @@ def action_to_command(
     return jnp.stack([v, a[..., 1] * w_max], axis=-1).astype(jnp.float32)
 
 
-def wheel_envelope(command: jax.Array, robot: RobotProfile) -> jax.Array:
-    """Scale (v, w) (..., 2) into ``|v| + |w| L/2 <= r * max_wheel_speed``, keeping the curvature w / v."""
+def _speed_limit(robot: RobotProfile, speed_scale: jax.Array | float | None) -> jax.Array | float:
+    """``r * max_wheel_speed`` in m/s, times ``speed_scale`` (None: the nominal value)."""
     limit = robot.wheel_radius * robot.max_wheel_speed
+    return limit if speed_scale is None else limit * jnp.asarray(speed_scale, jnp.float32)
+
+
+def wheel_envelope(
+    command: jax.Array, robot: RobotProfile, speed_scale: jax.Array | float | None = None
+) -> jax.Array:
+    """Scale (v, w) (..., 2) into ``|v| + |w| L/2 <= r * max_wheel_speed * speed_scale``, keeping the
+    curvature w / v. ``speed_scale`` () or (...,): the wheels' factor (None: nominal)."""
+    limit = _speed_limit(robot, speed_scale)
     demand = jnp.abs(command[..., 0]) + jnp.abs(command[..., 1]) * (0.5 * robot.wheel_separation)
     scale = jnp.minimum(1.0, limit / jnp.maximum(demand, 1e-9))
     return command * scale[..., None]
 
 
-def _accel_step(linear_accel: float, angular_accel: float, dt: float) -> jax.Array:
-    """(2,) the most v (m/s) and w (rad/s) may change in one control period of ``dt`` s."""
-    return jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+def _accel_step(
+    linear_accel: float, angular_accel: float, dt: float, accel_scale: jax.Array | float | None = None
+) -> jax.Array:
+    """(..., 2) the most v (m/s) and w (rad/s) may change in one control period of ``dt`` s, the accelerations
+    times ``accel_scale`` () or (...,) (None: nominal)."""
+    step = jnp.array([linear_accel * dt, angular_accel * dt], jnp.float32)
+    return step if accel_scale is None else step * jnp.asarray(accel_scale, jnp.float32)[..., None]
 
 
 def acceleration_limit(
-    command: jax.Array, previous: jax.Array, linear_accel: float, angular_accel: float, dt: float
+    command: jax.Array,
+    previous: jax.Array,
+    linear_accel: float,
+    angular_accel: float,
+    dt: float,
+    accel_scale: jax.Array | float | None = None,
 ) -> jax.Array:
-    """Clip (v, w) (..., 2) to within (linear_accel, angular_accel) * dt of ``previous`` (..., 2)."""
-    step = _accel_step(linear_accel, angular_accel, dt)
+    """Clip (v, w) (..., 2) to within (linear_accel, angular_accel) * accel_scale * dt of ``previous``
+    (..., 2)."""
+    step = _accel_step(linear_accel, angular_accel, dt, accel_scale)
     return jnp.clip(command, previous - step, previous + step)
 
 
@@ -110,13 +133,16 @@ def fit_envelope(
     linear_accel: float,
     angular_accel: float,
     dt: float,
+    speed_scale: jax.Array | float | None = None,
+    accel_scale: jax.Array | float | None = None,
 ) -> jax.Array:
     """(v, w) (..., 2) inside the acceleration box around ``previous`` (..., 2) moved into the wheel envelope
     without leaving that box: |v| shrinks toward the box's value nearest zero until ``|v| + |w| L/2`` fits,
-    then, if it still does not, |w| does. Unchanged where the command already fits."""
-    limit = robot.wheel_radius * robot.max_wheel_speed
+    then, if it still does not, |w| does. Unchanged where the command already fits. ``speed_scale`` and
+    ``accel_scale`` () or (...,): factors of the envelope and of the box (None: nominal)."""
+    limit = _speed_limit(robot, speed_scale)
     half = 0.5 * robot.wheel_separation
-    step = _accel_step(linear_accel, angular_accel, dt)
+    step = _accel_step(linear_accel, angular_accel, dt, accel_scale)
     nearest0 = jnp.abs(jnp.clip(0.0, previous - step, previous + step))  # smallest |x| the box allows
     v, w = command[..., 0], command[..., 1]
     v = jnp.sign(v) * jnp.maximum(jnp.minimum(jnp.abs(v), limit - half * jnp.abs(w)), nearest0[..., 0])
@@ -124,15 +150,24 @@ def fit_envelope(
     return jnp.stack([v, w], axis=-1)
 
 
-def command(action: jax.Array, previous: jax.Array, robot: RobotProfile, env: EnvConfig) -> jax.Array:
+def command(
+    action: jax.Array,
+    previous: jax.Array,
+    robot: RobotProfile,
+    env: EnvConfig,
+    scale: jax.Array | None = None,
+) -> jax.Array:
     """The whole chain: action (..., 2) in [-1, 1] and the previous command (..., 2) -> the command (v, w)
-    (..., 2)."""
+    (..., 2). ``scale`` (..., 2): this episode's (wheel-speed factor, acceleration factor); None: the
+    nominal robot (the chain then computes exactly what it did before the factors existed)."""
     target = action_to_command(
         action, robot.max_linear_velocity, angular_range(robot, env), env.fixed_linear_velocity
     )
-    target = wheel_envelope(target, robot)
+    speed, accel_s = (None, None) if scale is None else (scale[..., 0], scale[..., 1])
+    target = wheel_envelope(target, robot, speed)
     accel = (env.linear_acceleration, env.angular_acceleration, env.control_dt)
-    return fit_envelope(acceleration_limit(target, previous, *accel), previous, robot, *accel)
+    limited = acceleration_limit(target, previous, *accel, accel_s)
+    return fit_envelope(limited, previous, robot, *accel, speed, accel_s)
 
 
 def wheel_speeds(command: jax.Array, robot: RobotProfile) -> jax.Array:
