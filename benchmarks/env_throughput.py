@@ -8,6 +8,8 @@ are blocked on. ``beams_only`` casts the env's B beams from every env's current 
 a scan of the same length; ``physics_only`` runs the env's physics (``NavEnv.physics``: ``env.substeps``
 base updates per control period, by ``env.base_dynamics``) on random (v, w) commands, so the full step's
 cost splits into physics, beams and the rest.
+``--set FIELD=VALUE`` (repeatable, values read as YAML) sets any other env field, e.g. the domain
+randomisation: ``--set beam_dropout=0.05 --set control_latency=1 --set wheel_speed_scale=[0.8,1.2]``.
 ``--compile-workers N`` compiles every batch size's three programs first, N at a time in threads, then times
 them one after another (all batch sizes' states then stay in memory; see ``_compile.py``).
 """
@@ -23,6 +25,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import mujoco
+import yaml
 from _compile import add_workers_option, timed_rows
 
 from darcjax.env import make
@@ -103,6 +106,11 @@ def measure(env: NavEnv, arena: str, num_envs: int, steps: int, compiled: list[t
         "contacts": env.config.contacts,
         "base_dynamics": env.config.base_dynamics,
         "obstacle_jitter": env.config.obstacle_jitter,
+        "lidar_noise": env.config.lidar_noise,
+        "beam_dropout": env.config.beam_dropout,
+        "control_latency": env.config.control_latency,
+        "wheel_speed_scale": list(env.config.wheel_speed_scale),
+        "acceleration_scale": list(env.config.acceleration_scale),
         "mocap_bodies": env.mj_model.nmocap,
         "jax": jax.__version__,
         "mujoco": mujoco.__version__,
@@ -134,9 +142,21 @@ def main() -> None:
         default=None,
         help="env.base_dynamics (default: the config's auto rule)",
     )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="another env field (value read as YAML), repeatable",
+    )
     add_workers_option(p)
     args = p.parse_args()
     overrides: dict = {}
+    for item in args.set:
+        name, sep, raw = item.partition("=")
+        if not sep:
+            p.error(f"--set {item!r} must look like FIELD=VALUE")
+        overrides[name.strip()] = yaml.safe_load(raw)
     if args.contacts:
         overrides["contacts"] = args.contacts == "on"
     if args.start_variants:

@@ -1,23 +1,30 @@
 """``python -m darcjax.evaluate``: the paper's protocol (random tasks, greedy acting rule, no noise) on any arena.
 
     python -m darcjax.evaluate --run runs/NAME [--arena NAME] [--episodes 1000] [--json PATH]
-                               [--checkpoint best|last|STEP] [--plot PATH]
+                               [--checkpoint best|last|STEP] [--plot PATH] [--perturb NAME=VALUE ...]
 
 Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
-collision_rate, timeout_rate, mean_path_length_m, spl, episodes and checkpoint (what was loaded: a run
-without a best checkpoint falls back to its last one, and says so). ``--plot`` draws a sample of
+collision_rate, timeout_rate, mean_path_length_m, spl, episodes, checkpoint (what was loaded: a run
+without a best checkpoint falls back to its last one, and says so) and perturb. ``--plot`` draws a sample of
 trajectories, each over the layout its episode ran in.
+
+The evaluation env has no range noise, obstacle jitter or randomisation, whatever the run trained with.
+``--perturb`` (repeatable; values read as YAML) scores the policy under one on purpose:
+``lidar_noise=0.03`` (m), ``beam_dropout=0.1``, ``latency=1`` (steps), ``wheel_speed_scale=0.8`` or
+``[0.7, 1.0]``, ``acceleration_scale=0.5``, ``robot=burger`` (another robot's profile: its speeds, wheel
+track and hull).
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
+import yaml
 
 from darcjax import cli
 from darcjax.checkpoints import Checkpoints
@@ -77,19 +84,26 @@ def evaluate_run(
     episodes: int = 1000,
     which: str = "best",
     log: Callable[[str], None] = print,
+    perturb: Mapping[str, Any] | None = None,
 ) -> tuple[dict, Outcomes, Config]:
-    """Evaluate a run's agent on ``episodes`` random tasks per seed of ``arena`` (default: its eval arena).
+    """Evaluate a run's agent on ``episodes`` random tasks per seed of ``arena`` (default: its eval arena),
+    in the evaluation env with ``perturb`` (names of :data:`darcjax.trainer.PERTURBATIONS`) on top.
 
     Returns the summary (:func:`darcjax.evaluation.summarize` plus ``arena``, ``env_steps``, ``checkpoint``
     (what was loaded: ``best``, ``last`` or a step; ``last`` when ``best`` was asked for and the run has
-    none), ``checkpoint_requested`` and ``per_seed``), the outcomes with a leading seed axis, and the config
-    evaluated."""
-    summary, out, cfg, _ = _evaluate(run_dir, arena, episodes, which, log)
+    none), ``checkpoint_requested``, ``perturb`` and ``per_seed``), the outcomes with a leading seed axis, and
+    the config evaluated."""
+    summary, out, cfg, _ = _evaluate(run_dir, arena, episodes, which, log, perturb)
     return summary, out, cfg
 
 
 def _evaluate(
-    run_dir: str | Path, arena: str | None, episodes: int, which: str, log: Callable[[str], None]
+    run_dir: str | Path,
+    arena: str | None,
+    episodes: int,
+    which: str,
+    log: Callable[[str], None],
+    perturb: Mapping[str, Any] | None = None,
 ) -> tuple[dict, Outcomes, Config, Any]:
     """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts)."""
     from darcjax.train import evaluate_agent
@@ -101,7 +115,8 @@ def _evaluate(
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
     # Evaluation never touches the pools: build them as small as the config allows (no mix, which would
     # need an excellent pool of a batch's share).
-    tr = make_trainer(cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1, "mix_ratio": 0.0}))
+    small = cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1, "mix_ratio": 0.0})
+    tr = make_trainer(small, eval_perturb=perturb)
     fn = jax.jit(jax.vmap(tr.evaluate))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     out = evaluate_agent(tr, fn, agent_state, keys, episodes)
@@ -111,6 +126,7 @@ def _evaluate(
         env_steps=step,
         checkpoint=source,
         checkpoint_requested=which,
+        perturb=dict(perturb or {}),
         per_seed=summarize_per_seed(out),
     )
     return summary, out, cfg, tr.eval_env
@@ -125,7 +141,23 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def parse_perturb(items: list[str]) -> dict[str, Any]:
+    """``NAME=VALUE`` strings -> {NAME: VALUE read as YAML}; ValueError on one without ``=``."""
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, raw = item.partition("=")
+        if not sep or not name.strip():
+            raise ValueError(f"--perturb {item!r} must look like NAME=VALUE")
+        try:
+            out[name.strip()] = yaml.safe_load(raw)
+        except yaml.YAMLError:
+            out[name.strip()] = raw
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
+    from darcjax.trainer import PERTURBATIONS
+
     p = cli.Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
     p.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
@@ -133,6 +165,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint", default="best", help="best (default), last, or an env-step number")
     p.add_argument("--json", help="write the results here")
     p.add_argument("--plot", help="draw a sample of trajectories into this image file")
+    p.add_argument(
+        "--perturb",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help=f"evaluate under a perturbation, repeatable; NAME one of {', '.join(PERTURBATIONS)}",
+    )
     a = p.parse_args(argv)
     run_dir = Path(a.run)
     if not (run_dir / "config.yaml").is_file():
@@ -142,12 +181,14 @@ def main(argv: list[str] | None = None) -> int:
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
     try:
-        summary, out, _, eval_env = _evaluate(run_dir, a.arena, a.episodes, a.checkpoint, print)
+        perturb = parse_perturb(a.perturb)
+        summary, out, _, eval_env = _evaluate(run_dir, a.arena, a.episodes, a.checkpoint, print, perturb)
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
+    perturbed = ", ".join(f"{k}={v}" for k, v in summary["perturb"].items())
     print(
         f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {summary['checkpoint']} at "
-        f"{summary['env_steps']} env steps"
+        f"{summary['env_steps']} env steps" + (f", perturbed: {perturbed}" if perturbed else "")
     )
     print(format_table(summary))
     if a.json:
@@ -155,7 +196,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.plot:
         from darcjax.plotting import plot_trajectories
 
-        # The env the episodes ran in (no noise, no jitter); each trace is drawn over its own bank variant.
+        # The env the episodes ran in (no noise or jitter but the perturbations); each trace over its own
+        # bank variant.
         plot_trajectories(eval_env, jax.tree.map(lambda x: np.asarray(x)[0], out), a.plot)
     return 0
 

@@ -282,13 +282,15 @@ def jax_policy(folder: str | Path) -> tuple[PolicySpec, Any, Any]:
 
 
 def sim_env(spec: PolicySpec, arena: str | None = None, **overrides: Any) -> Any:
-    """The export's simulator with evaluation settings (no lidar noise, no jitter) on ``arena``."""
+    """The export's simulator with evaluation settings (no lidar noise, jitter or randomisation, as
+    :func:`darcjax.trainer.evaluation_env_fields`) on ``arena``; ``overrides`` are EnvConfig fields on top."""
     from darcjax import config as cfglib
     from darcjax import env as envlib
+    from darcjax.trainer import evaluation_env_fields
 
     cfg = cfglib.from_dict(spec.training, source="from policy.json")
     arena = arena or cfg.env.arena
-    return envlib.make(arena, cfg.env, cfg.reward, lidar_noise=0.0, obstacle_jitter=0.0, **overrides)
+    return envlib.make(arena, cfg.env, cfg.reward, **{**evaluation_env_fields(), **overrides})
 
 
 def torch_rollout(policy: Any, env: Any, keys: jax.Array) -> dict[str, np.ndarray]:

@@ -19,7 +19,7 @@ Several seeds: ``jax.vmap`` over ``init``, ``warmup``, ``chunk`` (in_axes ``(0, 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +30,7 @@ from flax import struct
 
 from darcjax import env as envlib
 from darcjax.algo import Transition, make_agent, pools
-from darcjax.config import Config
+from darcjax.config import Config, ConfigError, EnvConfig
 from darcjax.evaluation import Outcomes, make_rollout
 
 
@@ -86,11 +86,48 @@ class Trainer:
     steps_per_chunk: int
 
 
-def make_trainer(config: Config, demonstrations: Transition | None = None) -> Trainer:
-    """Build the pure pieces of a run from ``config`` (see the module docstring)."""
+PERTURBATIONS: dict[str, str] = {
+    "lidar_noise": "lidar_noise",
+    "beam_dropout": "beam_dropout",
+    "latency": "control_latency",
+    "wheel_speed_scale": "wheel_speed_scale",
+    "acceleration_scale": "acceleration_scale",
+    "robot": "robot",
+}
+"""What ``python -m darcjax.evaluate --perturb NAME=VALUE`` may change in the evaluation env: NAME -> the
+:class:`~darcjax.config.EnvConfig` field it sets."""
+
+RANDOMISATION = ("beam_dropout", "wheel_speed_scale", "acceleration_scale", "control_latency")
+"""The env's domain-randomisation fields, beside ``lidar_noise``; their defaults are off."""
+
+
+def evaluation_env_fields(perturb: Mapping[str, object] | None = None) -> dict[str, object]:
+    """EnvConfig fields the evaluation env overrides: the paper's noise-free protocol (no range noise, no
+    obstacle jitter, every randomisation field at its off default), then ``perturb`` (names of
+    :data:`PERTURBATIONS`) on top. Raises ConfigError on another name; values are validated when the env is
+    built."""
+    fields: dict[str, object] = {"lidar_noise": 0.0, "obstacle_jitter": 0.0}
+    fields.update({name: EnvConfig.model_fields[name].default for name in RANDOMISATION})
+    for name, value in (perturb or {}).items():
+        if name not in PERTURBATIONS:
+            raise ConfigError(f"unknown perturbation {name!r}; allowed: {', '.join(PERTURBATIONS)}")
+        fields[PERTURBATIONS[name]] = value
+    return fields
+
+
+def make_trainer(
+    config: Config,
+    demonstrations: Transition | None = None,
+    eval_perturb: Mapping[str, object] | None = None,
+) -> Trainer:
+    """Build the pure pieces of a run from ``config`` (see the module docstring). The evaluation env is the
+    training env without noise, jitter or randomisation, plus ``eval_perturb`` (see
+    :func:`evaluation_env_fields`)."""
     ec, tc, pc = config.env, config.train, config.pools
     env = envlib.make(ec.arena, ec, config.reward)
-    eval_env = envlib.make(tc.eval_arena or ec.arena, ec, config.reward, lidar_noise=0.0, obstacle_jitter=0.0)
+    eval_env = envlib.make(
+        tc.eval_arena or ec.arena, ec, config.reward, **evaluation_env_fields(eval_perturb)
+    )
     agent = make_agent(config.agent, env.observation_size, env.action_size)
     pools.check_memory(pc, env.observation_size, env.action_size)
     n_envs = ec.num_envs

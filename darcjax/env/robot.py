@@ -13,9 +13,10 @@ The chain, applied every control step (all in float32, jit/vmap-safe):
    first |v| gives way, then |w| (the turn is kept over the speed). The previous command satisfies both
    limits, so such a command always exists.
 
-Steps 2-4 take an optional per-episode ``scale`` (2,) = (wheel-speed factor, acceleration factor) of a robot
-that differs from its nominal profile (``env.wheel_speed_scale``, ``env.acceleration_scale``): the envelope's
-``max_wheel_speed`` and both accelerations are multiplied by them. Without it the chain is the nominal one.
+``command`` takes an optional per-episode ``scale`` (2,) = (wheel-speed factor, acceleration factor) of a robot
+that differs from its nominal profile (``env.wheel_speed_scale``, ``env.acceleration_scale``): steps 2-4
+multiply the envelope's ``max_wheel_speed`` and both accelerations by them; step 1 keeps the nominal range,
+as the exported policy's mapping does. Without it the chain is the nominal one, computed as before.
 
 Numbers are platform.md's (ROBOTIS e-manual); the hull radius is Nav2's ``robot_radius``.
 """
