@@ -14,10 +14,18 @@ import math
 from collections.abc import Mapping, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
@@ -28,12 +36,37 @@ ARENAS = ("open", "corridor_3m", "corridor_2m", "corridor_3m_test", "corridor_2m
 ALGOS = ("darc", "td3", "ddpg", "da_ddpg")
 
 
+INT32_MAX = 2**31 - 1
+"""The largest env-step count a run can reach: ``TrainState.env_steps`` is an int32 on the device."""
+
+
 class ConfigError(ValueError):
     """A config that cannot be used; the message names the field, the value and what is allowed."""
 
 
+def _takes_bool(annotation: Any) -> bool:
+    """Whether a field's type admits ``bool`` anywhere (``bool | None`` does; ``int`` and ``tuple[int, ...]``
+    do not)."""
+    return annotation is bool or any(_takes_bool(a) for a in get_args(annotation))
+
+
 class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=False, validate_default=True)
+    # Every float is finite: NaN or inf in a reward, a rate or a length makes a run that learns nothing or
+    # never ends, and fails nowhere near the field that caused it.
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", strict=False, validate_default=True, allow_inf_nan=False
+    )
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _no_bool_for_numbers(cls, v: Any, info: ValidationInfo) -> Any:
+        # Lax parsing reads true as 1 and false as 0: `env.num_envs=true` would train one environment.
+        items = v if isinstance(v, list | tuple) else (v,)
+        if any(isinstance(x, bool) for x in items) and not _takes_bool(
+            cls.model_fields[info.field_name].annotation
+        ):
+            raise ValueError("needs a number, not true or false")
+        return v
 
 
 class EnvConfig(_Section):
@@ -325,6 +358,22 @@ class Config(_Section):
             )
         return self
 
+    @model_validator(mode="after")
+    def _steps_fit_int32(self) -> Config:
+        # The counter ends at the warm-up's whole iterations plus whole chunks (trainer.num_chunks).
+        n, tc = self.env.num_envs, self.train
+        per_chunk = tc.chunk_iterations * n
+        last = (
+            math.ceil(tc.warmup_transitions / n) * n + math.ceil(tc.total_env_steps / per_chunk) * per_chunk
+        )
+        if last > INT32_MAX:
+            raise ValueError(
+                f"train.total_env_steps ({tc.total_env_steps:,}) with train.warmup_transitions "
+                f"({tc.warmup_transitions:,}) ends at {last:,} env steps, past the {INT32_MAX:,} an int32 step "
+                "counter holds; split the run or lower train.total_env_steps"
+            )
+        return self
+
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (tuples as lists) suitable for YAML."""
         return _plain(self.model_dump())
@@ -389,9 +438,15 @@ def _read(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
     if path.resolve() in seen:
         raise ConfigError(f"config file {path} includes itself through 'base'")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ConfigError(f"config file {path} is not a text file (binary?)") from None
+    except OSError as err:
+        raise ConfigError(f"config file {path} cannot be read: {err.strerror or err}") from None
+    try:
+        data = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
-        raise ConfigError(f"config file {path} is not valid YAML: {err}") from None
+        raise ConfigError(f"config file {path} is not valid YAML: {_yaml_message(err, text)}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"invalid config {path}: the top level must be a mapping of sections")
     base = data.pop("base", None)
@@ -406,6 +461,21 @@ def _read(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
         else:
             merged[name] = fields
     return merged
+
+
+def _yaml_message(err: yaml.YAMLError, text: str) -> str:
+    """One line for a YAML error in ``text``: line and column (1-based) and the problem, not YAML's caret
+    diagram."""
+    if isinstance(err, yaml.reader.ReaderError):  # a character YAML refuses (a NUL, say)
+        before = text[: err.position]
+        line, column = before.count("\n") + 1, err.position - (before.rfind("\n") + 1) + 1
+        return f"line {line}, column {column}: character {err.character:#04x} is not allowed in YAML"
+    mark = getattr(err, "problem_mark", None) or getattr(err, "context_mark", None)
+    problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+    if mark is None:
+        return problem
+    context = getattr(err, "context", None)
+    return f"line {mark.line + 1}, column {mark.column + 1}: {problem}" + (f" ({context})" if context else "")
 
 
 def apply_overrides(data: Mapping[str, Any], overrides: Sequence[str]) -> dict[str, Any]:

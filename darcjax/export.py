@@ -182,6 +182,13 @@ def write_onnx(module: Any, path: Path, obs_size: int) -> None:
         )
 
 
+def _new_file_mode() -> int:
+    """The mode ``open()`` gives a new file under the process's umask (0o644 under the usual 022)."""
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def export_agent(
     agent_state: Any,
     cfg: Config,
@@ -205,15 +212,20 @@ def export_agent(
     out = Path(out_dir)
     if (out / speclib.SPEC_FILE).exists() and not force:
         raise FileExistsError(f"{out} already holds an export; pass --force to replace it")
+    tensors, net = policy_tensors(agent_state, cfg.agent.algo, actor)
+    bad = sorted(k for k, v in tensors.items() if not np.isfinite(v).all())
+    if bad:  # a policy that cannot act: refused before a file is touched
+        raise ExportError(f"the agent's {', '.join(bad[:4])} hold NaN or infinite values; nothing exported")
     out.mkdir(parents=True, exist_ok=True)
     for name in (speclib.SPEC_FILE, speclib.WEIGHTS_FILE, speclib.ONNX_FILE):
         (out / name).unlink(missing_ok=True)
-    tensors, net = policy_tensors(agent_state, cfg.agent.algo, actor)
     src = {"actor": actor, **(source or {})}
     spec = build_spec(cfg, net, src, obs_size=observation_size(cfg.env), action_size=2)
     if spec.network.tensor_shapes() != {k: v.shape for k, v in tensors.items()}:
         raise ExportError("agent parameters do not match the config's network sizes")  # a bug, not user error
     save_file(tensors, str(out / speclib.WEIGHTS_FILE), metadata={"format": speclib.FORMAT})
+    # safetensors writes through a private temporary file (mode 0600); give it the mode its neighbours get.
+    os.chmod(out / speclib.WEIGHTS_FILE, _new_file_mode())
     files = {speclib.WEIGHTS_FILE: speclib.sha256(out / speclib.WEIGHTS_FILE)}
     spec = dataclasses.replace(spec, files=files)
     if onnx:

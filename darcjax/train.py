@@ -29,11 +29,11 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from darcjax import __version__, cli, demonstrations
 from darcjax import config as cfglib
-from darcjax.checkpoints import Checkpoints
+from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import Config, ConfigError
 from darcjax.env.layouts import LayoutError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
-from darcjax.runlog import RunLog
+from darcjax.runlog import MetricsError, RunLog, check_metrics
 from darcjax.trainer import (
     Trainer,
     finite,
@@ -216,14 +216,16 @@ def run(
     # run evaluates and saves at the steps the uninterrupted run would have.
     last_eval = last_ckpt = 0
     if resume:
-        step = ckpt.latest()
-        meta = ckpt.meta(step)
-        try:
-            tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
+        try:  # the newest checkpoint that passes its checksums (a damaged newer one is removed, and said so)
+            tree, meta, step = ckpt.restore_newest(
+                lambda m: _checkpoint_tree(state, m["pools_included"]), log
+            )
+        except CheckpointError as e:
+            raise ResumeError(f"{e}; nothing to resume from") from None
         except (ValueError, TypeError, KeyError) as e:  # orbax: shapes or structure differ
             raise ResumeError(
-                f"{run_dir / 'checkpoints' / str(step)} does not fit this config's train state (written "
-                f"by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
+                f"{run_dir / 'checkpoints' / str(ckpt.latest())} does not fit this config's train state "
+                f"(written by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
             ) from e
         state = state.replace(
             agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]
@@ -237,9 +239,12 @@ def run(
             state = fns.warmup(state).replace(env_steps=steps)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
-        best_step = ckpt.best()
-        if best_step is not None:  # perhaps saved after this checkpoint: the replay must beat it, not redo it
-            best_success = max(best_success, ckpt.meta(best_step, best=True)["success_rate"])
+        had_best = ckpt.best() is not None
+        best_meta = ckpt.best_meta(log)
+        if best_meta is not None:  # perhaps saved after this checkpoint: the replay must beat it, not redo it
+            best_success = max(best_success, best_meta["success_rate"])
+        elif had_best:  # it failed its check and is gone: the next evaluation saves a best again
+            best_success = -1.0
         wall_before = meta["wall_s"]
         last_eval = meta.get("last_eval", chunk_index * tr.steps_per_chunk)
         last_ckpt = meta.get("last_ckpt", chunk_index * tr.steps_per_chunk)
@@ -426,7 +431,12 @@ def read_run(run_dir: str | Path) -> tuple[Config, int]:
         raise FileNotFoundError(
             f"{run_dir}: run.json is missing (the run stopped while it was being created)"
         )
-    seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    try:
+        seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        raise ConfigError(f"{run_dir / 'run.json'} is not the JSON object darcjax wrote (damaged?)") from None
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
+        raise ConfigError(f"{run_dir / 'run.json'}: seeds must be a positive integer (got {seeds!r})")
     return cfglib.load(run_dir / "config.yaml"), seeds
 
 
@@ -436,6 +446,10 @@ def _check_saved(run_dir: Path, config: Config, seeds: int) -> None:
         saved, saved_seeds = read_run(run_dir)
     except FileNotFoundError as e:
         raise ResumeError(str(e)) from None
+    try:
+        check_metrics(run_dir)
+    except MetricsError as e:
+        raise ResumeError(f"{e}; move it away to resume") from None
     if saved_seeds != seeds:
         raise ResumeError(f"{run_dir} was started with {saved_seeds} seed(s), not {seeds}")
     if saved != config:

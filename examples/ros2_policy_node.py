@@ -7,7 +7,8 @@ Topics: ``/scan`` (sensor_msgs/LaserScan), ``/odom`` (nav_msgs/Odometry), ``/cmd
 The goal is given in the odometry frame (parameters ``goal_x``, ``goal_y``, m). Every ``control_dt`` of the
 export (0.1 s by default) the node builds the simulator's observation from the latest scan and pose, runs the
 policy (torch runtime only), applies the simulator's wheel envelope and acceleration limit, and publishes
-the command; within the training goal radius it stops.
+the command; within the training goal radius it stops, and on a malformed scan or pose (a NaN or infinite
+field, which the runtime refuses with ValueError) it publishes a stop.
 
 Everything but the ROS plumbing is :class:`PolicyController`, importable without rclpy (tests use it).
 """
@@ -124,16 +125,22 @@ if rclpy is not None:
             if self.scan is None or self.pose is None:
                 return
             s = self.scan
-            out = self.controller.step(
-                s.ranges,
-                s.angle_min,
-                s.angle_increment,
-                s.range_min,
-                s.range_max,
-                self.pose[:2],
-                self.pose[2],
-            )
-            twist = Twist()
+            twist = Twist()  # zero: what is sent when the inputs are malformed
+            try:
+                out = self.controller.step(
+                    s.ranges,
+                    s.angle_min,
+                    s.angle_increment,
+                    s.range_min,
+                    s.range_max,
+                    self.pose[:2],
+                    self.pose[2],
+                )
+            except ValueError as e:  # a malformed scan or pose (NaN, inf, wrong sizes): stop, never guess
+                self.controller.limiter.reset()
+                self.cmd.publish(twist)
+                self.get_logger().warning(f"stopping: {e}", throttle_duration_sec=1.0)
+                return
             twist.linear.x, twist.angular.z = out.v, out.w
             self.cmd.publish(twist)
             if out.reached:

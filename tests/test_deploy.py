@@ -2,6 +2,7 @@
 ROS 2 example's logic."""
 
 import importlib.util
+import json
 import math
 import subprocess
 import sys
@@ -258,3 +259,132 @@ def test_ros2_example_logic_without_rclpy(export_dir, env, render):
         assert (out.v, out.w) == pytest.approx(tuple(prev), abs=1e-6) and not out.reached
     near = ctl.step(raw, 0.0, 2 * np.pi / 360, 0.12, 3.5, GOAL + 0.1, 0.0)
     assert near.reached and (near.v, near.w) == (0.0, 0.0)
+
+
+# --- malformed input never moves the robot -------------------------------------------------------------------
+
+SCAN = dict(
+    ranges=np.full(24, 2.0), angle_min=-np.pi / 2, angle_increment=np.pi / 23, range_min=0.12, range_max=3.5
+)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("angle_min", np.nan),
+        ("angle_min", np.inf),
+        ("angle_increment", np.nan),
+        ("angle_increment", -np.inf),
+        ("angle_increment", 0.0),
+        ("range_min", np.nan),
+        ("range_max", np.inf),
+        ("range_max", 0.1),  # below range_min
+        ("range_min", -0.5),
+        ("goal_xy_robot", (np.nan, 1.0)),
+        ("goal_xy_robot", (1.0, np.inf)),
+        ("goal_xy_robot", (1.0,)),
+        ("v", np.nan),
+        ("w", np.inf),
+        ("ranges", ["a"] * 24),
+    ],
+)
+def test_malformed_scan_goal_or_command_raises_naming_the_field(field, value):
+    fields = {**SCAN, "goal_xy_robot": (1.0, 0.5), "v": 0.1, "w": 0.0, field: value}
+    with pytest.raises(ValueError, match=field.split("_xy")[0]):
+        scan_to_observation(**fields)
+    # the same scan with the field as it should be is an observation
+    assert np.isfinite(scan_to_observation(**{**SCAN, "goal_xy_robot": (1.0, 0.5), "v": 0.1, "w": 0.0})).all()
+
+
+def test_non_finite_observation_is_refused_by_both_backends(export_dir, tmp_path):
+    d, cfg = export_dir
+    obs = np.random.default_rng(4).uniform(0, 1, (3, 28)).astype(np.float32)
+    obs[1, 25] = np.nan
+    policy = load_policy(d)
+    with pytest.raises(ValueError, match=r"row 1, column 25 \(goal_heading_rad\)"):
+        policy.act(obs)
+    with pytest.raises(ValueError, match=r"column 3 \(beam 3\)"):
+        policy.act(np.where(np.arange(28) == 3, np.inf, obs[0]))
+    state = make_agent(cfg.agent, 28, 2).init(jax.random.PRNGKey(3))
+    export_agent(state, cfg, tmp_path / "o", onnx=True)
+    with pytest.raises(ValueError, match="not finite"):
+        load_policy(tmp_path / "o", backend="onnx").infer(obs)
+
+
+def test_outputs_that_are_not_finite_command_a_stop(export_dir):
+    # Weights that overflow (finite, but 1e38 x 1e38 is inf, and inf - inf NaN) on some rows only.
+    d, _ = export_dir
+    policy = load_policy(d)
+    obs = np.random.default_rng(5).uniform(0, 1, (6, 28)).astype(np.float32)
+    obs[::2, 0] = 0.0  # rows 0, 2, 4 do not feed the poisoned input
+    with torch.no_grad():
+        for actor in policy.actors:
+            actor.hidden[0].weight[:, 0] = 1e38
+            actor.hidden[0].weight[:, 1] = -1e38
+        obs[1::2, :2] = 10.0
+    action, command, _ = policy.infer(obs)
+    assert np.isfinite(command).all()
+    bad = ~np.isfinite(action).all(axis=1)
+    assert bad[1::2].all() and not bad[::2].any()
+    np.testing.assert_array_equal(command[bad], 0.0)
+    assert policy.act(obs[1]) == (0.0, 0.0)
+
+
+def test_an_export_with_non_finite_weights_is_refused(export_dir, tmp_path):
+    from safetensors.numpy import load_file, save_file
+
+    from darcjax.deploy import spec as speclib
+
+    d, cfg = export_dir
+    state = make_agent(cfg.agent, 28, 2).init(jax.random.PRNGKey(3))
+    poisoned = jax.tree.map(lambda x: x, state)
+    k = poisoned.actors[0]["params"]["out"]["bias"]
+    poisoned.actors[0]["params"]["out"]["bias"] = k.at[0].set(jnp.nan)
+    with pytest.raises(speclib.ExportError, match="NaN or infinite"):
+        export_agent(poisoned, cfg, tmp_path / "x")
+    assert not (tmp_path / "x").exists()
+    # written by something else, with a matching checksum: the runtime refuses it too
+    import shutil
+
+    copy = Path(shutil.copytree(d, tmp_path / "copy"))
+    tensors = load_file(copy / speclib.WEIGHTS_FILE)
+    tensors["critics.1.out.bias"][0] = np.inf
+    save_file(tensors, str(copy / speclib.WEIGHTS_FILE), metadata={"format": speclib.FORMAT})
+    spec = json.loads((copy / speclib.SPEC_FILE).read_text())
+    spec["files"][speclib.WEIGHTS_FILE] = speclib.sha256(copy / speclib.WEIGHTS_FILE)
+    (copy / speclib.SPEC_FILE).write_text(json.dumps(spec))
+    with pytest.raises(speclib.ExportError, match=r"critics.1.out.bias hold NaN or infinite"):
+        load_policy(copy)
+
+
+def test_limiter_brakes_on_a_non_finite_command_and_recovers_on_the_next(export_dir):
+    d, cfg = export_dir
+    policy = load_policy(d)
+    prof = robot_lib.profile(cfg.env.robot)
+    limiter = policy.limiter()
+    prev = jnp.zeros(2, jnp.float32)
+    commands = [
+        (0.25, 0.5),
+        (0.25, 0.5),
+        (np.nan, 0.3),
+        (0.2, -0.1),
+        (0.1, np.inf),
+        (np.nan, np.nan),
+        (0.2, 0.4),
+    ]
+    for c in commands:
+        # The simulator's chain on the command, where a non-finite one is a stop (0, 0) request.
+        target = (0.0, 0.0) if not np.isfinite(c).all() else c
+        a = np.array(
+            [2 * target[0] / prof.max_linear_velocity - 1, target[1] / robot_lib.angular_range(prof, cfg.env)]
+        )
+        want = robot_lib.command(jnp.asarray(a, jnp.float32), prev, prof, cfg.env)
+        got = limiter(c)
+        assert np.isfinite(got).all()
+        np.testing.assert_allclose(got, np.asarray(want), atol=1e-6)
+        prev = want
+    assert limiter.non_finite == 3
+    with pytest.raises(ValueError, match="previous must be finite"):
+        limiter.reset((np.nan, 0.0))
+    with pytest.raises(ValueError, match="command must be two numbers"):
+        limiter((0.1, 0.2, 0.3))

@@ -377,3 +377,18 @@ def test_sim_to_sim_with_a_goal_seeking_policy(tmp_path, algo):
     out = sim_to_sim(tmp_path, "open", episodes=4, max_steps=400)
     assert out["outcome_agreement"] == 1.0 and out["max_return_diff"] < 1e-2
     assert out["torch_success_rate"] == out["jax_success_rate"] > 0
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_every_export_file_gets_the_mode_of_a_new_file(tmp_path, umask):
+    import os
+    import stat
+
+    cfg, _, state = _agent("darc", **SMALL)
+    old = os.umask(umask)
+    try:
+        export_agent(state, cfg, tmp_path / "e", onnx=True)
+    finally:
+        os.umask(old)
+    modes = {p.name: stat.S_IMODE(p.stat().st_mode) for p in (tmp_path / "e").iterdir()}
+    assert modes == dict.fromkeys(["policy.json", "policy.onnx", "policy.safetensors"], 0o666 & ~umask)

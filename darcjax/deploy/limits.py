@@ -53,25 +53,49 @@ def fit_envelope(command: ArrayLike, previous: ArrayLike, limits: LimitsSpec) ->
     return np.array([v, w], np.float32)
 
 
+def _command(x: ArrayLike, name: str) -> np.ndarray:
+    """(2,) float32 of ``x``; ValueError naming ``name`` unless it is two numbers."""
+    try:
+        c = np.asarray(x, np.float32).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be two numbers (v m/s, w rad/s), got {x!r}") from None
+    if c.size != 2:
+        raise ValueError(f"{name} must be two numbers (v m/s, w rad/s), got {c.size}")
+    return c
+
+
 class CommandLimiter:
     """Applies the wheel envelope and the acceleration limit like the simulator, remembering the last command.
 
     ``limiter(command)`` takes the mapped (v m/s, w rad/s) and returns the limited one, which becomes the
     previous command of the next call. Start (and :meth:`reset` at each new goal) from rest, as the simulator
     starts each episode from (0, 0).
+
+    A command with a NaN or infinite component is taken as a request to stop: the output brakes toward
+    (0, 0) within the acceleration limit, so it is always finite, and the next finite command is limited
+    from there as usual. ``non_finite`` counts such commands (a caller may report them).
     """
 
     def __init__(self, limits: LimitsSpec, previous: ArrayLike = (0.0, 0.0)) -> None:
         self.limits = limits
-        self.previous = np.asarray(previous, np.float32).copy()
+        self.non_finite = 0
+        self.reset(previous)
 
     def reset(self, previous: ArrayLike = (0.0, 0.0)) -> None:
-        self.previous = np.asarray(previous, np.float32).copy()
+        """Start again from ``previous`` (2,) (v m/s, w rad/s), default rest; ValueError unless finite."""
+        prev = _command(previous, "previous")
+        if not np.all(np.isfinite(prev)):
+            raise ValueError(f"previous must be finite, got {prev.tolist()}")
+        self.previous = prev.copy()
 
     def __call__(self, command: ArrayLike) -> np.ndarray:
-        """(2,) float32 (v m/s, w rad/s) to send."""
+        """(2,) float32 (v m/s, w rad/s) to send; always finite."""
+        c = _command(command, "command")
+        if not np.all(np.isfinite(c)):
+            self.non_finite += 1
+            c = np.zeros(2, np.float32)
         # The simulator's chain (darcjax.env.robot.command): envelope, acceleration limit, fit to the envelope.
-        limited = acceleration_limit(wheel_envelope(command, self.limits), self.previous, self.limits)
+        limited = acceleration_limit(wheel_envelope(c, self.limits), self.previous, self.limits)
         out = fit_envelope(limited, self.previous, self.limits)
         self.previous = out
         return out.copy()

@@ -11,6 +11,10 @@ nothing reads max_range. Here each beam takes the scan ray nearest in angle (ang
 - anything else is clipped to [min_range, max_range] like the simulator's readings.
 
 Then the beams are divided by ``range_scale`` (= max_range) and the 4 extra values appended.
+
+The scan's scalar fields, the goal and the current command must be finite numbers (and the scan's range
+limits ordered): anything else raises ValueError naming the field, so that a malformed message stops the
+caller instead of becoming an observation the policy was never trained on.
 """
 
 from __future__ import annotations
@@ -35,14 +39,30 @@ def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def _finite(name: str, x: float) -> float:
+    """``x`` as a float; ValueError naming ``name`` if it is not a finite number."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number (got {x!r})") from None
+    if not np.isfinite(v):
+        raise ValueError(f"{name} must be finite (got {v})")
+    return v
+
+
 def nearest_rays(n_rays: int, angle_min: float, angle_increment: float, angles: ArrayLike) -> np.ndarray:
     """(B,) int index of the scan ray nearest (wrapped angle) to each of ``angles`` (B,) rad.
 
-    Raises ValueError if a beam is more than one ``angle_increment`` away from every ray (a partial scan that
-    does not cover the policy's field of view).
+    Raises ValueError for a non-finite ``angle_min`` or ``angle_increment``, a zero increment over several
+    rays, or a beam more than one ``angle_increment`` away from every ray (a partial scan that does not
+    cover the policy's field of view).
     """
     if n_rays < 1:
         raise ValueError("the scan has no rays")
+    angle_min = _finite("angle_min", angle_min)
+    angle_increment = _finite("angle_increment", angle_increment)
+    if n_rays > 1 and angle_increment == 0.0:
+        raise ValueError(f"angle_increment is 0 for a scan of {n_rays} rays")
     rays = angle_min + np.arange(n_rays, dtype=np.float64) * angle_increment
     diff = np.abs(_wrap(rays[None, :] - np.asarray(angles, np.float64)[:, None]))
     idx = np.argmin(diff, axis=1)
@@ -65,8 +85,17 @@ def beam_ranges(
     range_max: float,
     layout: ObservationSpec = DEFAULT_OBSERVATION,
 ) -> np.ndarray:
-    """(B,) float32 m: the scan resampled to the policy's beams and cleaned as the module doc says."""
-    r = np.asarray(ranges, np.float64).ravel()
+    """(B,) float32 m: the scan resampled to the policy's beams and cleaned as the module doc says.
+    ValueError for malformed fields (see the module doc)."""
+    range_min, range_max = _finite("range_min", range_min), _finite("range_max", range_max)
+    if not 0.0 <= range_min < range_max:
+        raise ValueError(
+            f"range_min {range_min} and range_max {range_max} m must satisfy 0 <= range_min < range_max"
+        )
+    try:
+        r = np.asarray(ranges, np.float64).ravel()
+    except (TypeError, ValueError):
+        raise ValueError("ranges must be a sequence of numbers") from None
     picked = r[nearest_rays(r.size, angle_min, angle_increment, layout.beam_angles)]
     with np.errstate(invalid="ignore"):
         too_close = (picked < range_min) | (picked == -np.inf)
@@ -78,7 +107,13 @@ def beam_ranges(
 def goal_features(goal_xy_robot: ArrayLike) -> tuple[float, float]:
     """(distance m, heading error rad in [-pi, pi]) of a goal (2,) given in the robot frame (x forward, y
     left), as the simulator computes them from the world-frame goal and pose."""
-    x, y = (float(c) for c in np.asarray(goal_xy_robot, np.float64).ravel()[:2])
+    try:
+        g = np.asarray(goal_xy_robot, np.float64).ravel()
+    except (TypeError, ValueError):
+        raise ValueError(f"goal_xy_robot must be two numbers (got {goal_xy_robot!r})") from None
+    if g.size < 2 or not np.all(np.isfinite(g[:2])):
+        raise ValueError(f"goal_xy_robot must be two finite numbers (got {g.tolist()})")
+    x, y = float(g[0]), float(g[1])
     return float(np.hypot(x, y)), float(np.arctan2(y, x))
 
 
@@ -103,7 +138,7 @@ def scan_to_observation(
     """
     beams = beam_ranges(ranges, angle_min, angle_increment, range_min, range_max, layout)
     dist, heading = goal_features(goal_xy_robot)
-    extra = np.array([dist, heading, v, w], np.float32)
+    extra = np.array([dist, heading, _finite("v", v), _finite("w", w)], np.float32)
     return np.concatenate([beams / np.float32(layout.range_scale), extra]).astype(np.float32)
 
 

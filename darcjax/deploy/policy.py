@@ -29,7 +29,8 @@ class _Acting:
     def act(self, obs: ArrayLike) -> tuple[float, float] | np.ndarray:
         """The command (v m/s, w rad/s) of the acting rule and the action mapping for obs (obs_size,) ->
         a (v, w) tuple, or (N, obs_size) -> (N, 2) float32. Neither the wheel envelope nor the acceleration
-        limit is applied: pass the command through :meth:`limiter` (what the simulator does)."""
+        limit is applied: pass the command through :meth:`limiter` (what the simulator does). ValueError
+        for an observation that is not finite; the command is always finite (see :meth:`infer`)."""
         obs = np.asarray(obs, np.float32)
         command = self.infer(obs.reshape(-1, obs.shape[-1]))[1]
         if obs.ndim == 1:
@@ -68,7 +69,23 @@ class _Acting:
         obs = np.asarray(obs, np.float32)
         if obs.ndim != 2 or obs.shape[1] != self.spec.network.obs_size:
             raise ValueError(f"obs must be (N, {self.spec.network.obs_size}); got {obs.shape}")
+        bad = np.argwhere(~np.isfinite(obs))
+        if bad.size:
+            row, col = (int(i) for i in bad[0])
+            beams = self.spec.observation.beams
+            what = f"beam {col}" if col < beams else self.spec.observation.extra[col - beams]
+            raise ValueError(f"obs row {row}, column {col} ({what}) is {obs[row, col]}: not finite")
         return obs
+
+    @staticmethod
+    def _stop_if_not_finite(outputs: Outputs) -> Outputs:
+        """``outputs`` with the command of any row whose action or command is not finite set to (0, 0)
+        (a stop), so no command that leaves the runtime is NaN or infinite."""
+        action, command, choice = outputs
+        bad = ~(np.isfinite(action).all(axis=-1) & np.isfinite(command).all(axis=-1))
+        if bad.any():
+            command = np.where(bad[:, None], np.float32(0.0), command).astype(command.dtype)
+        return action, command, choice
 
 
 class TorchPolicy(PolicyModule, _Acting):
@@ -81,10 +98,11 @@ class TorchPolicy(PolicyModule, _Acting):
 
     @torch.no_grad()
     def infer(self, obs: ArrayLike) -> Outputs:
-        """obs (N, obs_size) -> numpy (action (N, 2), command (N, 2), actor (N,) int64)."""
+        """obs (N, obs_size) -> numpy (action (N, 2), command (N, 2), actor (N,) int64). ValueError for a
+        non-finite observation; a row whose outputs are not finite anyway commands (0, 0)."""
         # A copy: observations from jax arrays are read-only, which torch.from_numpy warns about.
         action, command, choice = self(torch.from_numpy(self._check_obs(obs).copy()))
-        return action.numpy(), command.numpy(), choice.numpy()
+        return self._stop_if_not_finite((action.numpy(), command.numpy(), choice.numpy()))
 
 
 class OnnxPolicy(_Acting):
@@ -108,8 +126,9 @@ class OnnxPolicy(_Acting):
             raise ExportError(f"{path}: outputs {names}, expected {list(ONNX_OUTPUTS)}")
 
     def infer(self, obs: ArrayLike) -> Outputs:
+        """As :meth:`TorchPolicy.infer`."""
         action, command, choice = self.session.run(None, {ONNX_INPUT: self._check_obs(obs)})
-        return action, command, choice
+        return self._stop_if_not_finite((action, command, choice))
 
 
 ONNX_INPUT = "obs"
@@ -142,6 +161,9 @@ def load_weights(folder: Path, spec: PolicySpec) -> dict[str, torch.Tensor]:
             f"{path} does not match the network in {speclib.SPEC_FILE}: " + "; ".join(d for d in details if d)
         )
     speclib.check_file(folder, speclib.WEIGHTS_FILE, spec)
+    bad = sorted(k for k, v in tensors.items() if not bool(torch.isfinite(v).all()))
+    if bad:
+        raise ExportError(f"{path}: {', '.join(bad[:4])} hold NaN or infinite weights; the policy cannot act")
     return {k: v.to(torch.float32) for k, v in tensors.items()}
 
 
