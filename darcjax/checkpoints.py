@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import shutil
 from collections.abc import Callable, Sequence
@@ -119,15 +120,23 @@ class _Manager:
         self.root = root
         self.items = items
         self._noted_legacy = False
+        # lightweight_initialize: nothing is read from the step folders at start (a damaged one must reach
+        # verify(), not fail here). A read-only manager creates, deletes and cleans up nothing.
         if read_only:
-            # Reads nothing from the step folders at start (a damaged one must reach verify(), not fail here),
-            # and creates, deletes and cleans up nothing.
-            opts = ocp.CheckpointManagerOptions(read_only=True, create=False, lightweight_initialize=True)
+            opts = ocp.CheckpointManagerOptions(
+                read_only=True, create=False, save_interval_steps=0, lightweight_initialize=True
+            )
         else:
             opts = ocp.CheckpointManagerOptions(
                 max_to_keep=keep, create=True, enable_async_checkpointing=False, lightweight_initialize=True
             )
-        self.mgr = ocp.CheckpointManager(root, options=opts)
+        absl = logging.getLogger("absl")
+        level = absl.level
+        absl.setLevel(logging.ERROR)  # orbax warns that a read-only manager is read-only
+        try:
+            self.mgr = ocp.CheckpointManager(root, options=opts)
+        finally:
+            absl.setLevel(level)
 
     def steps(self) -> list[int]:
         return sorted(self.mgr.all_steps())

@@ -71,6 +71,8 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list
         p.error(f"--out {out} already exists; pass --force to overwrite it")
     if out.exists() and not out.is_file():
         p.error(f"--out {out} is not a file")
+    if (why := cli.output_file_problem(out)) is not None:
+        p.error(f"--out {why}")
     return a, cfg, arenas
 
 

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from darcjax import analysis, cli
-from darcjax.runlog import read_metrics
+from darcjax.runlog import MetricsError, read_metrics
 
 
 def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
@@ -104,6 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.last < 1:
         p.error(f"--last must be at least 1 (got {args.last})")
+    if not math.isfinite(args.threshold):
+        p.error(f"--threshold must be a finite number (got {args.threshold})")
+    if args.json and (why := cli.output_file_problem(args.json)) is not None:
+        p.error(f"--json {why}")
+    if args.plot and (why := cli.plot_file_problem(args.plot)) is not None:
+        p.error(f"--plot {why}")
     labels = args.labels or [Path(r).name for r in args.runs]
     if len(labels) != len(args.runs):
         p.error(f"{len(labels)} labels for {len(args.runs)} runs")
@@ -116,8 +122,13 @@ def main(argv: list[str] | None = None) -> int:
         csv = Path(folder) / "metrics.csv"
         if not csv.is_file():
             p.error(f"{folder}: no metrics.csv (not a darcjax run folder?)")
-        rows = read_metrics(folder)
-        if rows and args.key not in rows[0]:
+        try:
+            rows = read_metrics(folder)
+        except MetricsError as e:
+            p.error(str(e))
+        if not rows:
+            p.error(f"{csv} has no rows yet (a header alone)")
+        if args.key not in rows[0]:
             p.error(f"{folder}: metrics.csv has no column {args.key!r}")
         owners = seeds_of.setdefault(label, {})
         for seed in sorted({analysis.seed_of(r) for r in rows}):
@@ -140,9 +151,11 @@ def main(argv: list[str] | None = None) -> int:
     table = compare(runs, args.key, args.threshold, args.last)
     print(format_table(table, args.key))
     if args.json:
-        Path(args.json).write_text(json.dumps(table, indent=1))
+        cli.write_output(args.json, json.dumps(table, indent=1))
     if args.plot:
         from darcjax.plotting import plot_seed_curves
+
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
 
         plot_seed_curves(runs, key=args.key, threshold=args.threshold, path=args.plot)
     return 0

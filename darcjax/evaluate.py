@@ -20,7 +20,7 @@ import jax
 import numpy as np
 
 from darcjax import cli
-from darcjax.checkpoints import Checkpoints
+from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
 
@@ -43,13 +43,25 @@ def load_checkpoint(
     cfg, seeds = read_run(run_dir)
     agent = make_agent(cfg.agent, observation_size(cfg.env), 2)
     template = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
-    ck = Checkpoints(run_dir, cfg.train.keep_checkpoints)
+    ck = Checkpoints(run_dir, cfg.train.keep_checkpoints, read_only=True)  # reading writes nothing
     try:
         step = None if which in ("best", "last") else int(which)
         if step is not None and step not in ck.steps():
             raise FileNotFoundError(f"{run_dir} has no checkpoint at env step {step}; it has {ck.steps()}")
+        if which != "best" and not ck.steps():
+            raise FileNotFoundError(f"{run_dir} has no checkpoint yet (nothing in checkpoints/)")
         best = which == "best" and ck.best() is not None
-        state, meta = ck.restore_agent(template, step, best=best)
+        try:
+            state, meta = ck.restore_agent(template, step, best=best, log=log)
+        except CheckpointError as e:
+            raise CheckpointError(
+                f"{e}; not loaded (choose another with --checkpoint last or one of {ck.steps()})"
+            ) from None
+        except (ValueError, TypeError, KeyError) as e:  # orbax: the agent's shapes differ from the config's
+            raise CheckpointError(
+                f"{run_dir}: the {source_name(which)} checkpoint does not fit the run's config.yaml "
+                f"({str(e).splitlines()[0][:200]})"
+            ) from None
         env_steps = int(meta["env_steps"])
         source = "best" if best else "last" if step is None else which
         if which == "best" and not best:
@@ -60,6 +72,10 @@ def load_checkpoint(
         return cfg, seeds, state, env_steps, source
     finally:
         ck.close()
+
+
+def source_name(which: str) -> str:
+    return which if which in ("best", "last") else f"env step {which}"
 
 
 def load_agent(
@@ -89,9 +105,17 @@ def evaluate_run(
 
 
 def _evaluate(
-    run_dir: str | Path, arena: str | None, episodes: int, which: str, log: Callable[[str], None]
+    run_dir: str | Path,
+    arena: str | None,
+    episodes: int,
+    which: str,
+    log: Callable[[str], None],
+    progress: bool = False,
 ) -> tuple[dict, Outcomes, Config, Any]:
-    """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts)."""
+    """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts).
+    ``progress``: a bar on stderr over the rounds of ``train.eval_envs`` episodes, when there are several.
+    ConfigError (before any episode runs) when the episodes' outcomes cannot fit in memory."""
+    from darcjax import memory
     from darcjax.train import evaluate_agent
     from darcjax.trainer import make_trainer
 
@@ -104,7 +128,26 @@ def _evaluate(
     tr = make_trainer(cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1, "mix_ratio": 0.0}))
     fn = jax.jit(jax.vmap(tr.evaluate))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
-    out = evaluate_agent(tr, fn, agent_state, keys, episodes)
+    need = memory.evaluation_need(tr.eval_env, fn, agent_state, keys, envs, episodes)
+    memory.check(need, "lower --episodes (or evaluate in several commands)")
+    rounds = -(-episodes // envs)
+    bar = None
+    if progress and rounds > 1:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=rounds * envs, unit="episode", unit_scale=True, dynamic_ncols=True, leave=False)
+
+    def fn_with_progress(agent: Any, round_keys: jax.Array) -> Any:
+        out = fn(agent, round_keys)
+        if bar is not None:
+            bar.update(envs)
+        return out
+
+    try:
+        out = evaluate_agent(tr, fn_with_progress, agent_state, keys, episodes)
+    finally:
+        if bar is not None:
+            bar.close()
     summary = summarize(out)
     summary.update(
         arena=arena,
@@ -141,8 +184,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be at least 1 (got {a.episodes})")
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
+    # checked before the episodes run
+    if a.json and (why := cli.output_file_problem(a.json)) is not None:
+        p.error(f"--json {why}")
+    if a.plot and (why := cli.plot_file_problem(a.plot)) is not None:
+        p.error(f"--plot {why}")
     try:
-        summary, out, _, eval_env = _evaluate(run_dir, a.arena, a.episodes, a.checkpoint, print)
+        summary, out, _, eval_env = _evaluate(
+            run_dir, a.arena, a.episodes, a.checkpoint, print, progress=True
+        )
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
     print(
@@ -151,10 +201,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(format_table(summary))
     if a.json:
-        Path(a.json).write_text(json.dumps(summary, indent=1))
+        cli.write_output(a.json, json.dumps(summary, indent=1))
     if a.plot:
         from darcjax.plotting import plot_trajectories
 
+        Path(a.plot).parent.mkdir(parents=True, exist_ok=True)
         # The env the episodes ran in (no noise, no jitter); each trace is drawn over its own bank variant.
         plot_trajectories(eval_env, jax.tree.map(lambda x: np.asarray(x)[0], out), a.plot)
     return 0

@@ -378,6 +378,8 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
+    if (why := cli.folder_problem(a.out)) is not None:
+        p.error(f"--out {why}")
     try:
         spec = export_run(a.run, a.out, a.checkpoint, a.seed, a.actor, a.onnx, a.force)
     except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as e:

@@ -27,7 +27,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, cli, demonstrations
+from darcjax import __version__, cli, demonstrations, memory
 from darcjax import config as cfglib
 from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import Config, ConfigError
@@ -179,6 +179,7 @@ def run(
     poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
     keys = seed_keys(tc.seed, seeds)
     jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
+    _check_run_memory(tr, fns, keys, seeds)
     if not resume:
         run_dir.mkdir(parents=True, exist_ok=False)
         cfglib.dump(config, run_dir / "config.yaml")
@@ -421,6 +422,15 @@ def run(
     return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
 
 
+def _check_run_memory(tr: Trainer, fns: _Compiled, keys: jax.Array, seeds: int) -> None:
+    """ConfigError when the run cannot fit the devices or the host (see :mod:`darcjax.memory`)."""
+    n = len(jax.local_devices())
+    need = memory.training_need(tr, fns.init, fns.evaluate, keys, n if n > 1 and seeds % n == 0 else 1)
+    memory.check(
+        need, "lower env.num_envs, train.eval_envs, train.eval_episodes, the pools' capacities or --seeds"
+    )
+
+
 def read_run(run_dir: str | Path) -> tuple[Config, int]:
     """(config, seeds) a run folder was started with, from its ``config.yaml`` and ``run.json``. Raises
     FileNotFoundError naming what is missing, ConfigError for a config this darcjax refuses."""
@@ -535,6 +545,8 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
         p.error(
             f"run folder {run_dir} already exists; pass --resume {run_dir} to continue it or choose another --out"
         )
+    if (why := cli.new_folder_problem(run_dir)) is not None:
+        p.error(f"--out {why}")
     if cfg.pools.demonstrations and not demonstrations.resolve(cfg.pools.demonstrations).is_file():
         p.error(f"pools.demonstrations: file not found: {cfg.pools.demonstrations}")
     return cfg, run_dir, seeds, False
