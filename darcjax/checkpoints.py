@@ -83,8 +83,10 @@ def write_sums(folder: Path) -> None:
 
 
 def verify(folder: Path, items: Sequence[str]) -> None:
-    """Check the files of ``folder`` that a restore of ``items`` reads (those under each item's folder, and
-    the checkpoint's own top-level files) against ``SUMS_FILE``; :class:`CheckpointError` on the first
+    """Check ``folder`` against its ``SUMS_FILE``: the file is the one darcjax wrote, byte for byte; every
+    file it lists exists; every file under each of ``items`` is listed; and the files a restore of ``items``
+    reads (those under each item's folder, and the checkpoint's own top-level files) have their recorded
+    SHA-256 (the others are not read, so their bytes are not hashed). :class:`CheckpointError` on the first
     problem."""
     sums = folder / SUMS_FILE
     try:
@@ -101,16 +103,19 @@ def verify(folder: Path, items: Sequence[str]) -> None:
         ok = False
     if not ok:
         raise CheckpointError(f"{folder / SUMS_FILE} is damaged (not the checksum file darcjax wrote)")
-    wanted = [f for f in files if "/" not in f or f.split("/", 1)[0] in items]
+    for name in files:  # all of them, also those not read: a name changed in the list is damage too
+        if not (folder / name).is_file():
+            raise CheckpointError(f"{folder / name} is missing (listed in {SUMS_FILE})")
     for item in items:
         if not any(f.startswith(item + "/") for f in files):
             raise CheckpointError(f"{folder}: {SUMS_FILE} lists no files of {item}/")
-    for name in wanted:
-        path = folder / name
-        if not path.is_file():
-            raise CheckpointError(f"{path} is missing (listed in {SUMS_FILE})")
-        if _sha256(path) != files[name]:
-            raise CheckpointError(f"{path} does not match its SHA-256 in {SUMS_FILE} (damaged)")
+        unlisted = [p for p in sorted((folder / item).rglob("*")) if p.is_file()]
+        unlisted = [p for p in unlisted if p.relative_to(folder).as_posix() not in files]
+        if unlisted:
+            raise CheckpointError(f"{unlisted[0]} is not listed in {SUMS_FILE} (damaged)")
+    for name in (f for f in files if "/" not in f or f.split("/", 1)[0] in items):
+        if _sha256(folder / name) != files[name]:
+            raise CheckpointError(f"{folder / name} does not match its SHA-256 in {SUMS_FILE} (damaged)")
 
 
 class _Manager:
@@ -283,8 +288,8 @@ class Checkpoints:
         step = self.best()
         if step is None:
             return None
-        try:
-            return self.meta(step, best=True, log=log)
+        try:  # the agent's files too: it is what evaluation and export will load
+            return self._best.restore(step, {"meta": ocp.args.JsonRestore()}, log, check=BEST_ITEMS)["meta"]
         except CheckpointError as e:
             self._best.remove(step)
             log(f"note: the best checkpoint failed the check ({e}): removed")
