@@ -495,3 +495,50 @@ def test_resume_after_metrics_csv_was_deleted(finished, tmp_path):
     train.run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=quiet)
     want = [r["env_steps"] for r in read_metrics(finished)]
     assert [r["env_steps"] for r in read_metrics(d)] == want[2:]  # the rows since the checkpoint
+
+
+# --- real kills, then a resume ---------------------------------------------------------------------------------
+
+KILLS = [  # (where, at its n-th occurrence): see tests/_killpoint.py
+    ("compile", 1),
+    ("chunk", 3),
+    ("log", 3),
+    ("evaluation", 1),
+    ("checkpoint", 3),  # checkpoints/84, best/104, then checkpoints/104 killed before its rename
+    ("checksums", 3),  # the same, killed after the rename, before sha256.json
+    ("cleanup", 1),  # orbax deleting checkpoints/84 when 124 is saved (keep 2)
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("point", "n"), KILLS, ids=[p for p, _ in KILLS])
+def test_a_kill_then_resume_ends_as_the_uninterrupted_run(point, n, finished, tmp_path):
+    import subprocess
+    import sys
+
+    from darcjax.checkpoints import FULL_ITEMS, verify
+
+    d = tmp_path / "r"
+    args = ["--config", QUICK, *_sets(*TINY, "train.keep_checkpoints=2"), "--out", str(d)]
+    killed = subprocess.run(
+        [sys.executable, str(ROOT / "tests" / "_killpoint.py"), point, str(n), "--", *args],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert killed.returncode == -9, killed.stderr[-2000:]
+    resumed = subprocess.run(
+        [sys.executable, "-m", "darcjax.train", "--resume", str(d)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert "Traceback" not in resumed.stderr
+    _same_rows(_rows(finished), _rows(d))
+    a, b = (json.loads((x / "eval.json").read_text()) for x in (finished, d))
+    assert a["final"] == b["final"] and a["best"]["env_steps"] == b["best"]["env_steps"]
+    steps = sorted(int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit())
+    assert steps[-1] == 144
+    for s in steps:  # what the resume left behind is intact
+        verify(d / "checkpoints" / str(s), FULL_ITEMS)
