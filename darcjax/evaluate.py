@@ -54,8 +54,15 @@ def load_checkpoint(
         try:
             state, meta = ck.restore_agent(template, step, best=best, log=log)
         except CheckpointError as e:
+            failed = step if step is not None else None if best else ck.latest()
+            others = [s for s in ck.steps() if s != failed]
             raise CheckpointError(
-                f"{e}; not loaded (choose another with --checkpoint last or one of {ck.steps()})"
+                f"{e}; not loaded"
+                + (
+                    f" (the run's other checkpoints: --checkpoint {', '.join(map(str, others))})"
+                    if others
+                    else ""
+                )
             ) from None
         except (ValueError, TypeError, KeyError) as e:  # orbax: the agent's shapes differ from the config's
             raise CheckpointError(

@@ -542,3 +542,12 @@ def test_a_kill_then_resume_ends_as_the_uninterrupted_run(point, n, finished, tm
     assert steps[-1] == 144
     for s in steps:  # what the resume left behind is intact
         verify(d / "checkpoints" / str(s), FULL_ITEMS)
+
+
+def test_evaluate_shows_progress_over_its_rounds(finished, capfd):
+    from darcjax import evaluate
+
+    capfd.readouterr()
+    assert evaluate.main(["--run", str(finished), "--episodes", "12"]) == 0  # 3 rounds of train.eval_envs 4
+    err = capfd.readouterr().err
+    assert "12.0/12.0" in err.replace(" ", "") or "12/12" in err.replace(" ", ""), err
