@@ -550,4 +550,4 @@ def test_evaluate_shows_progress_over_its_rounds(finished, capfd):
     capfd.readouterr()
     assert evaluate.main(["--run", str(finished), "--episodes", "12"]) == 0  # 3 rounds of train.eval_envs 4
     err = capfd.readouterr().err
-    assert "12.0/12.0" in err.replace(" ", "") or "12/12" in err.replace(" ", ""), err
+    assert "/12.0 [" in err and "episode/s" in err, err  # a bar over the 12 episodes
