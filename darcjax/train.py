@@ -28,13 +28,13 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, cli, compile_cache, demonstrations
+from darcjax import __version__, cli, compile_cache, demonstrations, memory
 from darcjax import config as cfglib
-from darcjax.checkpoints import Checkpoints
+from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import Config, ConfigError
 from darcjax.env.layouts import LayoutError
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
-from darcjax.runlog import RunLog
+from darcjax.runlog import MetricsError, RunLog, check_metrics
 from darcjax.trainer import (
     Trainer,
     finite,
@@ -242,6 +242,7 @@ def run(
     poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
     keys = seed_keys(tc.seed, seeds)
     jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
+    _check_run_memory(tr, fns, keys, seeds)
     if not resume:
         run_dir.mkdir(parents=True, exist_ok=False)
         cfglib.dump(config, run_dir / "config.yaml")
@@ -285,30 +286,36 @@ def run(
     # run evaluates and saves at the steps the uninterrupted run would have.
     last_eval = last_ckpt = 0
     if resume:
-        step = ckpt.latest()
-        meta = ckpt.meta(step)
-        try:
-            tree, meta = ckpt.restore(_checkpoint_tree(state, meta["pools_included"]), step)
+        try:  # the newest checkpoint that passes its checksums (a damaged newer one is removed, and said so)
+            tree, meta, step = ckpt.restore_newest(
+                lambda m: _checkpoint_tree(state, m["pools_included"]), log
+            )
+        except CheckpointError as e:
+            raise ResumeError(f"{e}; nothing to resume from") from None
         except (ValueError, TypeError, KeyError) as e:  # orbax: shapes or structure differ
             raise ResumeError(
-                f"{run_dir / 'checkpoints' / str(step)} does not fit this config's train state (written "
-                f"by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
+                f"{run_dir / 'checkpoints' / str(ckpt.latest())} does not fit this config's train state "
+                f"(written by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
             ) from e
         state = state.replace(
             agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]
         )
+        # Restored arrays come back unsharded; the programs take the seed axis spread as init made it.
         if meta["pools_included"]:
-            state = state.replace(pools=tree["pools"])
+            state = shard_seeds(state.replace(pools=tree["pools"]), seeds)
         else:
             log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
             # The refill's steps are not training steps: the counter stays the checkpoint's.
             steps = jax.numpy.full_like(tree["env_steps"], int(meta["env_steps"]))
-            state = programs.warmup(state).replace(env_steps=steps)
+            state = programs.warmup(shard_seeds(state, seeds)).replace(env_steps=steps)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
-        best_step = ckpt.best()
-        if best_step is not None:  # perhaps saved after this checkpoint: the replay must beat it, not redo it
-            best_success = max(best_success, ckpt.meta(best_step, best=True)["success_rate"])
+        had_best = ckpt.best() is not None
+        best_meta = ckpt.best_meta(log)
+        if best_meta is not None:  # perhaps saved after this checkpoint: the replay must beat it, not redo it
+            best_success = max(best_success, best_meta["success_rate"])
+        elif had_best:  # it failed its check and is gone: the next evaluation saves a best again
+            best_success = -1.0
         wall_before = meta["wall_s"]
         last_eval = meta.get("last_eval", chunk_index * tr.steps_per_chunk)
         last_ckpt = meta.get("last_ckpt", chunk_index * tr.steps_per_chunk)
@@ -318,9 +325,6 @@ def run(
     else:
         runlog = RunLog(run_dir)
         state = programs.warmup(state)
-    state = shard_seeds(
-        state, seeds
-    )  # a restored state comes back unsharded; the programs expect the seed axis spread
     jax.block_until_ready(state)
     chunk, evaluate_fn = programs.chunk, programs.evaluate
     log(f"set up in {time.perf_counter() - t0:.1f} s (init, and the warm-up's random steps or the restore)")
@@ -481,6 +485,15 @@ def run(
     return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
 
 
+def _check_run_memory(tr: Trainer, fns: _Compiled, keys: jax.Array, seeds: int) -> None:
+    """ConfigError when the run cannot fit the devices or the host (see :mod:`darcjax.memory`)."""
+    n = len(jax.local_devices())
+    need = memory.training_need(tr, fns.init, fns.evaluate, keys, n if n > 1 and seeds % n == 0 else 1)
+    memory.check(
+        need, "lower env.num_envs, train.eval_envs, train.eval_episodes, the pools' capacities or --seeds"
+    )
+
+
 def read_run(run_dir: str | Path) -> tuple[Config, int]:
     """(config, seeds) a run folder was started with, from its ``config.yaml`` and ``run.json``. Raises
     FileNotFoundError naming what is missing, ConfigError for a config this darcjax refuses."""
@@ -491,7 +504,12 @@ def read_run(run_dir: str | Path) -> tuple[Config, int]:
         raise FileNotFoundError(
             f"{run_dir}: run.json is missing (the run stopped while it was being created)"
         )
-    seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    try:
+        seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
+    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        raise ConfigError(f"{run_dir / 'run.json'} is not the JSON object darcjax wrote (damaged?)") from None
+    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
+        raise ConfigError(f"{run_dir / 'run.json'}: seeds must be a positive integer (got {seeds!r})")
     return cfglib.load(run_dir / "config.yaml"), seeds
 
 
@@ -501,6 +519,10 @@ def _check_saved(run_dir: Path, config: Config, seeds: int) -> None:
         saved, saved_seeds = read_run(run_dir)
     except FileNotFoundError as e:
         raise ResumeError(str(e)) from None
+    try:
+        check_metrics(run_dir)
+    except MetricsError as e:
+        raise ResumeError(f"{e}; move it away to resume") from None
     if saved_seeds != seeds:
         raise ResumeError(f"{run_dir} was started with {saved_seeds} seed(s), not {seeds}")
     if saved != config:
@@ -588,6 +610,8 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
         p.error(
             f"run folder {run_dir} already exists; pass --resume {run_dir} to continue it or choose another --out"
         )
+    if (why := cli.new_folder_problem(run_dir)) is not None:
+        p.error(f"--out {why}")
     if cfg.pools.demonstrations and not demonstrations.resolve(cfg.pools.demonstrations).is_file():
         p.error(f"pools.demonstrations: file not found: {cfg.pools.demonstrations}")
     return cfg, run_dir, seeds, False
