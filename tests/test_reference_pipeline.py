@@ -266,10 +266,12 @@ def test_batch_mix_hand_computed():
     # Fewer valid excellent rows than the share: the whole batch is ordinary.
     pool.mix_ratio = 0.7
     assert (pool.sample(rng, 16)["obs"][:, 0] == 1).sum() == 0  # wants 11, holds 8
-    # An empty ordinary pool: all from the excellent one.
+    # An empty ordinary pool: all from the excellent one, unless M = 0 (then it is never read).
     empty = DualPool(pools_cfg(mix_ratio=0.5), 3, 2)
     empty.excellent.add(row(7, marker=1))
     assert (empty.sample(rng, 6)["obs"][:, 0] == 1).all()
+    empty.mix_ratio = 0.0
+    assert (empty.sample(rng, 6)["obs"][:, 0] == 0).all()
 
 
 def test_pool_contents_match_darcjax_pools():
