@@ -1,8 +1,8 @@
 """Throughput of the full training loop (act, step, store, mix, learn) as compiled chunks, with a profile.
 
-    python benchmarks/train_throughput.py --config configs/corridor_3m_fast.yaml --num-envs 256,4096,65536
-    python benchmarks/train_throughput.py --config configs/corridor_3m_fast.yaml --batch-sizes 256,4096,32768
-    python benchmarks/train_throughput.py --config configs/corridor_3m_fast.yaml --seeds 1,16,64
+    python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --num-envs 256,4096,65536
+    python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --batch-sizes 256,4096,32768
+    python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --seeds 1,16,64
 
 Prints one JSON line per (num_envs, batch, seeds) cell: env steps/s summed over seeds, cross updates/s, the
 chunk's seconds, and a profile of one iteration from two programs of the same cell: the full chunk, and the
