@@ -17,19 +17,82 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_serializer,
+    field_validator,
+    model_validator,
+)
 
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 PositiveInt = Annotated[int, Field(gt=0)]
 Fraction = Annotated[float, Field(ge=0, le=1)]
 
-ARENAS = ("open", "corridor_3m", "corridor_2m", "corridor_3m_test", "corridor_2m_test", "maze", "random")
+ARENAS = (
+    "open",
+    "corridor_3m",
+    "corridor_2m",
+    "corridor_3m_test",
+    "corridor_2m_test",
+    "maze",
+    "random",
+    "mix",
+    "heldout",
+)
+"""Names accepted by ``env.arena`` and ``train.eval_arena``: the named layouts, ``random`` (procedural rooms),
+``mix`` (a bank drawn from the :data:`MIX_FAMILIES` in ``env.mix``'s proportions) and ``heldout`` (the
+procedural held-out set: layouts from generator seeds reserved for evaluation)."""
+HELDOUT_SETS = ("corridor_3m_test", "corridor_2m_test", "heldout", "maze")
+"""The held-out benchmark (``python -m darcjax.evaluate --suite heldout``): evaluation only, refused as a
+training arena (``env.arena``) and as a family of the mix."""
+MIX_FAMILIES = ("corridor", "rooms", "corridor_3m", "corridor_2m")
+"""Layout families a ``mix`` bank may draw from: procedural corridors, procedural rooms (the ``random``
+arena's generator), and the named training corridors with their obstacles jittered (``env.mix_jitter``)."""
+PROCEDURAL_ARENAS = ("mix", "heldout")
+"""Arenas whose bank holds one procedural layout per variant, each from its own generator seed."""
 ALGOS = ("darc", "td3", "ddpg", "da_ddpg")
+
+Range = tuple[float, float]
+"""(low, high), low <= high."""
 
 
 class ConfigError(ValueError):
     """A config that cannot be used; the message names the field, the value and what is allowed."""
+
+
+DEFAULT_MIX = (("corridor", 0.4), ("rooms", 0.3), ("corridor_3m", 0.15), ("corridor_2m", 0.15))
+
+
+def _mix_pairs(value: Any) -> Any:
+    """``env.mix`` from a mapping family -> weight (YAML) or from (family, weight) pairs, as sorted-by-family
+    pairs in :data:`MIX_FAMILIES` order (so two spellings of one mix compare equal)."""
+    if isinstance(value, Mapping):
+        items = list(value.items())
+    elif isinstance(value, list | tuple):
+        items = [tuple(p) if isinstance(p, list | tuple) else p for p in value]
+        if not all(isinstance(p, tuple) and len(p) == 2 for p in items):
+            raise ValueError("must be a mapping of family names to weights")
+    else:
+        raise ValueError("must be a mapping of family names to weights")
+    names = [str(k) for k, _ in items]
+    held = [n for n in names if n in HELDOUT_SETS]
+    if held:
+        raise ValueError(
+            f"{', '.join(held)} is held out (evaluation only: python -m darcjax.evaluate --suite heldout, or "
+            f"train.eval_arena) and cannot be trained on; families: {', '.join(MIX_FAMILIES)}"
+        )
+    unknown = [n for n in names if n not in MIX_FAMILIES]
+    if unknown:
+        raise ValueError(f"unknown family {unknown[0]!r}; allowed: {', '.join(MIX_FAMILIES)}")
+    if len(set(names)) != len(names):
+        raise ValueError("a family is listed twice")
+    order = {n: i for i, n in enumerate(MIX_FAMILIES)}
+    return tuple(sorted(((str(k), w) for k, w in items), key=lambda p: order[p[0]]))
 
 
 class _Section(BaseModel):
@@ -84,8 +147,27 @@ class EnvConfig(_Section):
     """Per-episode uniform displacement (metres) of each movable obstacle of the corridors."""
     random_layouts: PositiveInt = 1024
     """Size of the bank of procedural layouts the ``random`` arena draws from at each reset."""
-    grid_resolution: Positive = 0.05
-    """Occupancy-grid cell size (metres) for goal reachability and shortest paths."""
+    mix: Annotated[tuple[tuple[str, NonNegative], ...], BeforeValidator(_mix_pairs)] = DEFAULT_MIX
+    """The ``mix`` arena's families and their weights (a mapping family -> weight >= 0, at least one
+    positive; see :data:`MIX_FAMILIES`): the bank holds each family's share of ``mix_layouts`` layouts.
+    Held-out sets are refused."""
+    mix_layouts: PositiveInt = 4096
+    """Size of the ``mix`` arena's bank: distinct layouts, each from its own generator seed; a batch of
+    resets of up to this many environments starts every one on a different layout."""
+    mix_jitter: NonNegative = 0.3
+    """Uniform displacement (metres, per axis) of each obstacle of the named corridors (``corridor_3m``,
+    ``corridor_2m``) in the mix, drawn once per bank layout."""
+    heldout_layouts: PositiveInt = 1000
+    """Size of the ``heldout`` arena's bank: its first layouts (the benchmark is 1000; fewer evaluate on a
+    prefix of the same layouts, for quick checks). Evaluation runs one episode on each, in order."""
+    bank_cache: bool = True
+    """Keep built start banks in ``$DARCJAX_CACHE_DIR`` (default ``~/.cache/darcjax``) keyed by everything
+    that determines them (the bank's config fields, darcjax's bank code, library versions), and load them
+    from there instead of building again; false builds every time and writes nothing."""
+    grid_resolution: Positive | None = None
+    """Occupancy-grid cell size (metres) for goal reachability and shortest paths. None (default): 0.05 m on
+    the named arenas and ``random``, 0.1 m on the procedural banks (``mix``, ``heldout``: a 4 times smaller
+    grid per layout to build, thousands of layouts)."""
     goal_clearance: Positive = 0.35
     """Minimum distance from a goal (and the start) to any obstacle surface (metres)."""
     start_variants: PositiveInt = 256
@@ -95,7 +177,20 @@ class EnvConfig(_Section):
     """Reachable goal cells stored per start variant (with their grid shortest-path lengths); a reset
     draws one."""
     layout_seed: int = 0
-    """Seed of the host-side generator that builds the bank (start yaws, jitter, goals, random layouts)."""
+    """Seed of the host-side generator that builds the bank (start yaws, jitter, goals, random layouts);
+    for ``mix``, the entropy of every layout's own seed (the ``heldout`` arena ignores it: its seeds are
+    reserved, see :mod:`darcjax.env.families`)."""
+    start_yaw: Range | None = None
+    """Range (rad) the start heading is drawn from, per bank variant. None (default): each layout's own
+    (every direction, (-pi, pi), on all shipped layouts)."""
+    start_offset: tuple[NonNegative, NonNegative] = (0.0, 0.0)
+    """Largest displacement (m) along x and y of the start from each layout's start, drawn uniformly per
+    bank variant; a start closer than ``goal_clearance`` to a surface is drawn again. (0, 0) (default):
+    the layout's start (the origin on the named arenas and ``random``)."""
+    goal_distance: Range | None = None
+    """Range (m) of the straight-line start-goal distance of the goal candidates, within each layout's goal
+    regions. None (default): each layout's own (corridors 9-13 m, ``open`` 3-9 m, ``random`` and the
+    procedural families from 2 m)."""
 
     @model_validator(mode="after")
     def _check(self) -> EnvConfig:
@@ -114,16 +209,36 @@ class EnvConfig(_Section):
                 f"env.goal_clearance ({self.goal_clearance}) must be at least env.collision_distance "
                 f"({self.collision_distance})"
             )
+        if not any(w > 0 for _, w in self.mix):
+            raise ValueError(f"env.mix {dict(self.mix)} needs at least one family with a positive weight")
+        for name in ("start_yaw", "goal_distance"):
+            r = getattr(self, name)
+            if r is not None and not r[0] <= r[1]:
+                raise ValueError(f"env.{name} {list(r)} must be (low, high) with low <= high")
+        if self.goal_distance is not None and self.goal_distance[0] < 0:
+            raise ValueError(f"env.goal_distance {list(self.goal_distance)} must not be negative")
         return self
+
+    @field_serializer("mix")
+    def _mix_mapping(self, mix: tuple[tuple[str, float], ...]) -> dict[str, float]:
+        return dict(mix)
+
+    def mix_weights(self) -> dict[str, float]:
+        """``env.mix`` as a mapping family -> weight (families of weight 0 included)."""
+        return dict(self.mix)
 
     def resolved(self) -> EnvConfig:
         """This config with its automatic fields decided: contacts only where a collision can go unseen (the
-        beams rule), and the written-out base update wherever there are no contacts."""
+        beams rule), the written-out base update wherever there are no contacts, and the grid resolution
+        by the kind of bank."""
         cfg = self
         if cfg.contacts is None:
             cfg = cfg.model_copy(update={"contacts": cfg.collision_rule == "beams"})
         if cfg.base_dynamics is None:
             cfg = cfg.model_copy(update={"base_dynamics": "mjx" if cfg.contacts else "unicycle"})
+        if cfg.grid_resolution is None:
+            res = 0.1 if cfg.arena in PROCEDURAL_ARENAS else 0.05
+            cfg = cfg.model_copy(update={"grid_resolution": res})
         return cfg
 
 
@@ -232,7 +347,8 @@ class TrainConfig(_Section):
     eval_every: Annotated[int, Field(ge=0)] = 100_000
     """Environment steps between evaluations (0: only at the end)."""
     eval_arena: Literal[ARENAS] | None = None
-    """Held-out arena for evaluation; None means the training arena."""
+    """Arena of the evaluations during training (a held-out set, say: ``heldout`` runs one episode on each
+    of its layouts); None means the training arena."""
     eval_envs: PositiveInt = 256
     eval_episodes: PositiveInt = 256
     checkpoint_every: Annotated[int, Field(ge=0)] = 200_000
@@ -312,6 +428,16 @@ class Config(_Section):
     planner: PlannerConfig = PlannerConfig()
 
     @model_validator(mode="after")
+    def _trains_on_training_layouts(self) -> Config:
+        if self.env.arena in HELDOUT_SETS:
+            raise ValueError(
+                f"env.arena {self.env.arena!r} is a held-out set (evaluation only: train.eval_arena, or "
+                "python -m darcjax.evaluate --suite heldout) and cannot be trained on; train on "
+                f"{', '.join(a for a in ARENAS if a not in HELDOUT_SETS)}"
+            )
+        return self
+
+    @model_validator(mode="after")
     def _mix_fits(self) -> Config:
         # The mix draws only from an excellent pool holding a batch's share; a smaller capacity would
         # silently leave every batch uniform.
@@ -372,6 +498,21 @@ def from_dict(data: Mapping[str, Any] | None, source: str = "") -> Config:
         return Config.model_validate(dict(data))
     except ValidationError as err:
         raise ConfigError(_format(err, source)) from None
+
+
+class _EnvSections(_Section):
+    env: EnvConfig = EnvConfig()
+    reward: RewardConfig = RewardConfig()
+
+
+def env_sections(data: Mapping[str, Any], source: str = "") -> tuple[EnvConfig, RewardConfig]:
+    """Validate the ``env`` and ``reward`` sections of a nested mapping on their own (an environment to
+    evaluate on may be a held-out set, which a training :class:`Config` refuses); raises :class:`ConfigError`."""
+    try:
+        out = _EnvSections.model_validate(dict(data))
+    except ValidationError as err:
+        raise ConfigError(_format(err, source)) from None
+    return out.env, out.reward
 
 
 def load(path: str | Path, overrides: Sequence[str] = ()) -> Config:

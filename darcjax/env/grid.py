@@ -7,9 +7,9 @@ equals 4-connected reachability (no squeezing between two diagonal occupied cell
 
 Cell (row, col) = (iy, ix) has its centre at ``origin + ((ix + 0.5) * resolution, (iy + 0.5) * resolution)``.
 
-- :func:`rasterise` (NumPy, build time).
-- :func:`distance_field` (NumPy + SciPy's Dijkstra, build time): metres from a source cell, ``inf`` where
-  unreachable.
+- :func:`rasterise` (NumPy, build time; each surface on the cells near it only).
+- :func:`distance_field` (NumPy + SciPy's Dijkstra on a CSR graph built directly, build time): metres from
+  a source cell, ``inf`` where unreachable.
 - :func:`distance_field_jax` (jit/vmap-able): the same field by Bellman-Ford relaxation sweeps, for planners
   that run inside compiled code.
 """
@@ -23,10 +23,10 @@ from dataclasses import dataclass
 import jax
 import jax.numpy as jnp
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from darcjax.env.layouts import Layout, layout_sdf
+from darcjax.env.layouts import Layout, obstacle_sdf
 
 # (drow, dcol, cost in cells); diagonals last.
 _MOVES = ((0, 1, 1.0), (0, -1, 1.0), (1, 0, 1.0), (-1, 0, 1.0)) + tuple(
@@ -63,33 +63,57 @@ class OccupancyGrid:
 
 def rasterise(layout: Layout, resolution: float, inflate: float) -> OccupancyGrid:
     """Grid over ``layout.bounds``; a cell is occupied when its centre is within ``inflate`` m of a
-    surface."""
+    surface.
+
+    Each surface is evaluated only on the cells of its bounding box grown by ``inflate`` (and a cell): a
+    centre outside that window is farther than ``inflate`` from the surface, so the grid equals the one
+    from the signed distance over every cell, at a fraction of the work."""
     x0, x1, y0, y1 = layout.bounds
     w = int(math.ceil((x1 - x0) / resolution - 1e-9))
     h = int(math.ceil((y1 - y0) / resolution - 1e-9))
     grid = OccupancyGrid(np.zeros((h, w), bool), (x0, y0), resolution)
     px, py = grid.centres()
-    occupied = layout_sdf(layout, px, py) < inflate
+    occupied = np.zeros((h, w), bool)
+    for ob in layout.static_boxes() + tuple(layout.obstacles):
+        ex, ey = ob.extent()
+        c0 = max(int(math.floor((ob.x - ex - inflate - x0) / resolution)) - 1, 0)
+        c1 = min(int(math.ceil((ob.x + ex + inflate - x0) / resolution)) + 1, w)
+        r0 = max(int(math.floor((ob.y - ey - inflate - y0) / resolution)) - 1, 0)
+        r1 = min(int(math.ceil((ob.y + ey + inflate - y0) / resolution)) + 1, h)
+        if c0 >= c1 or r0 >= r1:
+            continue
+        win = (slice(r0, r1), slice(c0, c1))
+        occupied[win] |= obstacle_sdf(np, px[win], py[win], ob) < inflate
     # Cells whose centre falls past the far bound (the last partial row/column) are outside the arena.
     occupied |= (px > x1) | (py > y1)
     return OccupancyGrid(occupied, (x0, y0), resolution)
 
 
-def _edges(free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Directed edges (src, dst, cost in cells) between free cells of a (H, W) mask."""
+def _csr(free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The 8-connected graph between free cells of a (H, W) mask as CSR arrays (indptr, indices, cost in
+    cells), each row's columns in increasing order: the canonical form of the edge list, built directly."""
     h, w = free.shape
-    idx = np.arange(h * w).reshape(h, w)
-    srcs, dsts, costs = [], [], []
-    for dr, dc, cost in _MOVES:
-        r0, r1 = max(0, -dr), h - max(0, dr)
-        c0, c1 = max(0, -dc), w - max(0, dc)
-        ok = free[r0:r1, c0:c1] & free[r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+    n = h * w
+    pad = np.pad(free, 1, constant_values=False)
+
+    def at(dr: int, dc: int) -> np.ndarray:
+        return pad[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
+
+    # Neighbour offsets in increasing flat index (row-major): the order of a canonical CSR row.
+    order = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+    ok = np.empty((n, 8), bool)
+    cost = np.empty(8)
+    for k, (dr, dc) in enumerate(order):
+        m = free & at(dr, dc)
         if dr and dc:  # no corner cutting
-            ok &= free[r0 + dr : r1 + dr, c0:c1] & free[r0:r1, c0 + dc : c1 + dc]
-        srcs.append(idx[r0:r1, c0:c1][ok])
-        dsts.append(idx[r0 + dr : r1 + dr, c0 + dc : c1 + dc][ok])
-        costs.append(np.full(int(ok.sum()), cost))
-    return np.concatenate(srcs), np.concatenate(dsts), np.concatenate(costs)
+            m = m & at(dr, 0) & at(0, dc)
+        ok[:, k] = m.ravel()
+        cost[k] = math.sqrt(2.0) if dr and dc else 1.0
+    offsets = np.array([dr * w + dc for dr, dc in order])
+    rows, slots = np.nonzero(ok)
+    indptr = np.zeros(n + 1, np.int64)
+    np.cumsum(ok.sum(axis=1), out=indptr[1:])
+    return indptr, rows + offsets[slots], cost[slots]
 
 
 def distance_field(grid: OccupancyGrid, source: tuple[int, int]) -> np.ndarray:
@@ -100,8 +124,8 @@ def distance_field(grid: OccupancyGrid, source: tuple[int, int]) -> np.ndarray:
     out = np.full((h, w), np.inf)
     if not free[source]:
         return out
-    src, dst, cost = _edges(free)
-    graph = coo_matrix((cost, (src, dst)), shape=(h * w, h * w)).tocsr()
+    indptr, indices, cost = _csr(free)
+    graph = csr_matrix((cost, indices, indptr), shape=(h * w, h * w))
     dist = dijkstra(graph, directed=True, indices=source[0] * w + source[1])
     out = dist.reshape(h, w) * grid.resolution
     out[~free] = np.inf

@@ -4,7 +4,9 @@ goal regions. Only boxes and discs (vertical capsules in the physics): mjx.ray c
 A :class:`Layout` is plain frozen data; :func:`arena` returns the named ones. ``random`` is a generator:
 :func:`random_layout` draws one procedural layout (rooms with doors, crates, pillars) whose obstacles come
 from a fixed catalogue of shapes, so every random layout fits the same physics model (one mocap body per
-catalogue slot; unused slots are parked far outside the arena).
+catalogue slot; unused slots are parked far outside the arena). :func:`corridor_layout` draws procedural
+corridors (width, length, obstacle count, shapes, sizes and places) from :data:`CORRIDOR_SHAPES`; the layout
+families of the ``mix`` arena are in :mod:`darcjax.env.families`.
 
 Geometry helpers (:func:`box_sdf`, :func:`disc_sdf`) are written against an array namespace ``xp`` so the
 same formula serves NumPy (grid rasterisation at build time) and jax.numpy (clearance inside ``step``).
@@ -368,6 +370,116 @@ def random_layout(rng: np.random.Generator, clearance: float) -> Layout:
     )
 
 
+# The catalogue of shapes a procedural corridor's obstacles come from; each entry is (shape, slot count).
+# Sizes overlap the named corridors' and the rooms' shapes so that a mix of families needs few slots.
+CORRIDOR_SHAPES: tuple[tuple[Obstacle, int], ...] = (
+    (Disc(0.0, 0.0, 0.17), 4),
+    (Disc(0.0, 0.0, 0.2), 4),
+    (Disc(0.0, 0.0, 0.25), 3),
+    (Box(0.0, 0.0, 0.17, 0.17), 3),
+    (Box(0.0, 0.0, 0.25, 0.25), 3),  # the rooms' crate
+    (Box(0.0, 0.0, 0.3, 0.3), 3),
+    (Box(0.0, 0.0, 0.4, 0.25), 3),
+    (Box(0.0, 0.0, 1.0, 0.075), 2),  # the rooms' 2 m wall segment: a shelf along a wall or a baffle across
+)
+
+
+@dataclass(frozen=True)
+class CorridorFamily:
+    """Ranges of the procedural corridors (:func:`corridor_layout`): metres, obstacles per metre."""
+
+    width: tuple[float, float] = (1.8, 3.5)
+    length: tuple[float, float] = (14.0, 28.0)
+    density: tuple[float, float] = (0.15, 0.55)
+    """Obstacles per metre of corridor (capped by the catalogue)."""
+    start_margin: float = 1.0
+    """Smallest distance of the start from the corridor's ends (m); it is drawn anywhere else along it."""
+    side_gap: float = 0.15
+    """Largest gap (m) between a wall and an obstacle placed against it."""
+    baffle_gap: float = 1.0
+    """A 2 m segment is placed across a corridor only if this much width (m) stays free beside it."""
+    passage: float = 0.2
+    """Free width (m) beyond twice the clearance that every cross-section keeps (bounding boxes)."""
+    goal_distance: tuple[float, float] = (2.0, math.inf)
+
+
+CORRIDOR = CorridorFamily()
+
+
+def _free_gap(intervals: list[tuple[float, float]], lo: float, hi: float) -> float:
+    """Widest sub-interval of [lo, hi] not covered by ``intervals``."""
+    best, cur = 0.0, lo
+    for a, b in sorted(intervals):
+        best = max(best, a - cur)
+        cur = max(cur, b)
+    return max(best, hi - cur)
+
+
+def corridor_layout(rng: np.random.Generator, clearance: float, family: CorridorFamily = CORRIDOR) -> Layout:
+    """One procedural corridor: width and length drawn from ``family``, obstacles from
+    :data:`CORRIDOR_SHAPES` (discs and boxes of several sizes, boxes at any yaw, wall segments along a wall
+    or across a wide corridor) against either wall or anywhere across, the start anywhere along it (at
+    least ``start_margin`` from the ends), goals anywhere reachable ``goal_distance`` away.
+
+    Obstacles keep ``clearance`` + 0.3 m from the start, and every cross-section keeps a free width of
+    2 * ``clearance`` + ``passage`` between the obstacles' bounding boxes, so the two ends stay connected.
+    Reachability of goals is checked by the caller (the bank) on its grid."""
+    width = float(rng.uniform(*family.width))
+    length = float(rng.uniform(*family.length))
+    hx, hy = length / 2, width / 2
+    sx = float(rng.uniform(-hx + family.start_margin, hx - family.start_margin))
+    sy = float(rng.uniform(-hy + clearance + 0.05, hy - clearance - 0.05))
+    keep_out = clearance + 0.3
+    need = 2 * clearance + family.passage
+    left = {i: count for i, (_, count) in enumerate(CORRIDOR_SHAPES)}
+    target = min(int(round(length * rng.uniform(*family.density))), sum(left.values()))
+    obs: list[Obstacle] = []
+    for _ in range(8 * target):
+        if len(obs) == target:
+            break
+        kinds = [i for i, c in left.items() if c > 0]
+        shape = CORRIDOR_SHAPES[kinds[int(rng.integers(len(kinds)))]][0]
+        place = ("wall", "wall", "across")[int(rng.integers(3))]
+        side = float(rng.choice([-1.0, 1.0]))
+        if isinstance(shape, Disc):
+            yaw = 0.0
+        elif shape.hx > 0.5:  # wall segment: along the wall, or a baffle across from one wall
+            across = width - 2 * shape.hx >= family.baffle_gap and rng.uniform() < 0.5
+            yaw, place = (math.pi / 2, "baffle") if across else (0.0, "wall")
+        else:
+            yaw = float(rng.uniform(-math.pi, math.pi))
+        ob = replace(shape, x=0.0, y=0.0, yaw=yaw)
+        ex, ey = ob.extent()
+        if 2 * ey > width - need:
+            continue
+        x = float(rng.uniform(-hx + ex, hx - ex))
+        if place == "wall":
+            y = side * (hy - ey - float(rng.uniform(0.0, family.side_gap)))
+        elif place == "baffle":
+            y = side * (hy - ey)
+        else:
+            y = float(rng.uniform(-hy + ey, hy - ey))
+        if math.hypot(x - sx, y - sy) < keep_out + max(ex, ey):
+            continue
+        # The cross-sections this obstacle spans (with a robot's clearance either side) keep a passage.
+        near = [
+            (o.y - o.extent()[1], o.y + o.extent()[1])
+            for o in obs
+            if abs(o.x - x) < ex + o.extent()[0] + 2 * clearance
+        ]
+        if _free_gap([*near, (y - ey, y + ey)], -hy, hy) < need:
+            continue
+        obs.append(replace(ob, x=x, y=y))
+        left[next(i for i, (s, _) in enumerate(CORRIDOR_SHAPES) if s.shape == shape.shape)] -= 1
+    return Layout(
+        name="corridor",
+        bounds=(-hx, hx, -hy, hy),
+        obstacles=tuple(obs),
+        start=(sx, sy),
+        goal_distance=family.goal_distance,
+    )
+
+
 def jitter(layout: Layout, rng: np.random.Generator, amount: float) -> Layout:
     """Move each obstacle by a uniform offset in [-amount, amount]^2 (m), clamped inside the bounds."""
     if amount <= 0 or not layout.jitter_obstacles:
@@ -406,3 +518,53 @@ def arena(name: str) -> Layout:
     if name not in ARENAS:
         raise LayoutError(f"unknown arena {name!r}; allowed: {', '.join([*ARENAS, 'random'])}")
     return ARENAS[name]()
+
+
+# --- plain data (bank cache files) ----------------------------------------------------------------------
+
+
+def obstacle_to_dict(ob: Obstacle) -> dict[str, Any]:
+    if isinstance(ob, Box):
+        return {"box": [ob.x, ob.y, ob.hx, ob.hy, ob.yaw]}
+    return {"disc": [ob.x, ob.y, ob.radius, ob.yaw]}
+
+
+def obstacle_from_dict(d: dict[str, Any]) -> Obstacle:
+    if "box" in d:
+        return Box(*(float(v) for v in d["box"]))
+    return Disc(*(float(v) for v in d["disc"]))
+
+
+def layout_to_dict(layout: Layout) -> dict[str, Any]:
+    """A JSON-ready dict of ``layout`` (floats exact through ``json``; ``meta`` is left out)."""
+    return {
+        "name": layout.name,
+        "bounds": list(layout.bounds),
+        "walls": [obstacle_to_dict(w) for w in layout.walls],
+        "obstacles": [obstacle_to_dict(o) for o in layout.obstacles],
+        "start": list(layout.start),
+        "start_yaw": list(layout.start_yaw),
+        "goal_regions": [list(r) for r in layout.goal_regions],
+        "goal_distance": list(layout.goal_distance),
+        "jitter_obstacles": layout.jitter_obstacles,
+        "wall_thickness": layout.wall_thickness,
+        "height": layout.height,
+    }
+
+
+def layout_from_dict(d: dict[str, Any]) -> Layout:
+    """Inverse of :func:`layout_to_dict`."""
+    pair = lambda v: (float(v[0]), float(v[1]))  # noqa: E731
+    return Layout(
+        name=str(d["name"]),
+        bounds=tuple(float(v) for v in d["bounds"]),
+        walls=tuple(obstacle_from_dict(w) for w in d["walls"]),
+        obstacles=tuple(obstacle_from_dict(o) for o in d["obstacles"]),
+        start=pair(d["start"]),
+        start_yaw=pair(d["start_yaw"]),
+        goal_regions=tuple(tuple(float(v) for v in r) for r in d["goal_regions"]),
+        goal_distance=pair(d["goal_distance"]),
+        jitter_obstacles=bool(d["jitter_obstacles"]),
+        wall_thickness=float(d["wall_thickness"]),
+        height=float(d["height"]),
+    )

@@ -1,25 +1,8 @@
 """``NavEnv``: the pure functional navigation task (reset / step with auto-reset), and ``make``.
 
-The start bank
---------------
-Under ``vmap`` an auto-reset evaluates the reset branch for every environment at every step, so a reset
-must be cheap. ``make`` therefore precomputes on the host a bank of N start variants:
-
-- fixed arenas: N = ``env.start_variants``; each variant has its own start yaw and, if
-  ``env.obstacle_jitter`` > 0, its own jittered obstacle positions (so jitter takes N distinct values,
-  not a fresh continuous draw per episode);
-- ``random``: N = ``env.random_layouts`` procedural layouts, one start yaw each.
-
-Per variant the bank stores the obstacle (mocap) poses, the start pose, the noise-free lidar scan at the
-start (cast once with mjx at build time), and ``env.goal_candidates`` goals drawn from the reachable free
-cells of the variant's own occupancy grid (inflated by ``env.goal_clearance``) together with their grid
-shortest-path lengths from the start (one distance field per variant). Goals are cell centres, so they
-lie on a ``grid_resolution`` lattice. A reset gathers a random variant and a random goal and adds fresh
-lidar noise: no second scan, no physics.
-
-Obstacles that no variant moves (a corridor without jitter) are world geoms of the model, not mocap bodies:
-the bank's mocap arrays are then empty, (N, 0, 3) and (N, 0, 4), and ``EnvState.obstacles`` still holds
-their poses for the clearance.
+A reset draws a random variant of the start bank (:mod:`darcjax.env.bank`: obstacle poses, start pose,
+start scan, goal candidates with their shortest paths, all precomputed on the host) and a random goal of
+it, and adds fresh lidar noise: no second scan, no physics.
 
 The env reads ``data.qpos``, the mocap poses and the obstacles' ``geom_xpos`` / ``geom_xmat`` (for the
 beams), and those are always current: after a reset the new episode's, and the bank's scan serves its first
@@ -40,10 +23,12 @@ from flax import struct
 from mujoco import mjx
 
 from darcjax import config as config_lib
-from darcjax.config import EnvConfig, RewardConfig
+from darcjax.config import PROCEDURAL_ARENAS, EnvConfig, RewardConfig
+from darcjax.env import bank as bank_lib
 from darcjax.env import grid as grid_lib
 from darcjax.env import layouts, lidar, mjcf, reward
 from darcjax.env import robot as robot_lib
+from darcjax.env.bank import PARK, StartBank, build_bank_arrays  # noqa: F401  (public names, kept here too)
 from darcjax.env.layouts import Box, Layout, LayoutError, Obstacle
 
 OBS_EXTRA = 4  # distance to goal, heading error, v, w
@@ -52,9 +37,6 @@ OBS_EXTRA = 4  # distance to goal, heading error, v, w
 def observation_size(cfg: EnvConfig) -> int:
     """Length of the observation of an env built from ``cfg``: its beams, then the OBS_EXTRA values."""
     return cfg.lidar_beams + OBS_EXTRA
-
-
-PARK = 1000.0  # metres: where unused obstacle slots wait, far beyond any beam
 
 
 @struct.dataclass
@@ -120,19 +102,6 @@ class EnvState:
 
 
 @struct.dataclass
-class StartBank:
-    """Precomputed starts: N variants, M slots, B beams, G goals per variant."""
-
-    qpos: jax.Array  # (N, 3) x, y, yaw
-    obstacles: jax.Array  # (N, M, 3) x, y, yaw
-    mocap_pos: jax.Array  # (N, M, 3); (N, 0, 3) when the obstacles never move (world geoms)
-    mocap_quat: jax.Array  # (N, M, 4); (N, 0, 4) likewise
-    scan: jax.Array  # (N, B) noise-free ranges (m)
-    goals: jax.Array  # (N, G, 2) m
-    goal_path: jax.Array  # (N, G) grid shortest path start -> goal (m)
-
-
-@struct.dataclass
 class _Start:
     variant: jax.Array
     qpos: jax.Array
@@ -148,150 +117,6 @@ def _wrap(a: jax.Array) -> jax.Array:
     return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
-def _yaw_quat(yaw: np.ndarray) -> np.ndarray:
-    z = np.zeros_like(yaw)
-    return np.stack([np.cos(yaw / 2), z, z, np.sin(yaw / 2)], axis=-1)
-
-
-# --- bank construction (host) ----------------------------------------------------------------------------
-
-
-def _slots(arena: str, base: Layout) -> tuple[Obstacle, ...]:
-    """Movable obstacle slots (shape + initial pose): the layout's obstacles, or the random catalogue."""
-    if arena != "random":
-        return tuple(base.obstacles)
-    out: list[Obstacle] = []
-    for shape, count in layouts.RANDOM_SHAPES:
-        out += [shape] * count
-    return tuple(out)
-
-
-def _slot_poses(variant: Layout, slots: tuple[Obstacle, ...]) -> np.ndarray:
-    """(M, 3) poses: each variant obstacle fills the next free slot of the same shape; the rest park."""
-    queues: dict[tuple[str, float, float], list[Obstacle]] = {}
-    for ob in variant.obstacles:
-        queues.setdefault(ob.shape, []).append(ob)
-    poses = np.zeros((len(slots), 3))
-    for i, slot in enumerate(slots):
-        q = queues.get(slot.shape, [])
-        poses[i] = (q[0].x, q[0].y, q[0].yaw) if q else (PARK + 10.0 * i, PARK, 0.0)
-        if q:
-            q.pop(0)
-    left = sum(len(q) for q in queues.values())
-    if left:
-        raise LayoutError(f"layout {variant.name!r}: {left} obstacles have no slot of their shape")
-    return poses
-
-
-def _goal_candidates(
-    variant: Layout, cfg: EnvConfig, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """(G, 2) goals and (G,) shortest paths (m) among reachable free cells; LayoutError if there are none."""
-    grid = grid_lib.rasterise(variant, cfg.grid_resolution, cfg.goal_clearance)
-    dist = grid_lib.distance_field(grid, grid.cell(*variant.start))
-    px, py = grid.centres()
-    ok = np.isfinite(dist)
-    if variant.goal_regions:
-        inside = np.zeros_like(ok)
-        for x0, x1, y0, y1 in variant.goal_regions:
-            inside |= (px >= x0) & (px <= x1) & (py >= y0) & (py <= y1)
-        ok &= inside
-    euclid = np.hypot(px - variant.start[0], py - variant.start[1])
-    lo, hi = variant.goal_distance
-    ok &= (euclid >= max(lo, cfg.goal_radius + cfg.grid_resolution)) & (euclid <= hi)
-    cells = np.flatnonzero(ok)
-    if cells.size == 0:
-        raise LayoutError(
-            f"layout {variant.name!r}: no goal reachable from the start {variant.start} with clearance "
-            f"{cfg.goal_clearance} m (goal regions {variant.goal_regions}, distance "
-            f"{variant.goal_distance} m)"
-        )
-    pick = rng.choice(cells, size=cfg.goal_candidates, replace=cells.size < cfg.goal_candidates)
-    goals = np.stack([px.ravel()[pick], py.ravel()[pick]], axis=-1)
-    return goals, dist.ravel()[pick]
-
-
-Goals = dict[int, tuple[np.ndarray, np.ndarray]]
-"""id(layout) -> (goals (G, 2), shortest paths (G,)), filled while the variants are drawn."""
-
-
-def _variants(base: Layout, cfg: EnvConfig, rng: np.random.Generator, goals: Goals) -> list[Layout]:
-    """The bank's layouts: random ones (each with a reachable goal; their candidates go into ``goals``),
-    or jittered copies of ``base`` (``base`` itself, N times, when there is no jitter)."""
-    tries = 100
-    if cfg.arena == "random":
-        out = []
-        while len(out) < cfg.random_layouts:
-            for _ in range(tries):
-                lay = layouts.random_layout(rng, cfg.goal_clearance)
-                try:
-                    layouts.validate(lay, cfg.goal_clearance)
-                    goals[id(lay)] = _goal_candidates(lay, cfg, rng)
-                except LayoutError:
-                    continue
-                out.append(lay)
-                break
-            else:
-                raise LayoutError("random: could not generate a valid layout in 100 tries")
-        return out
-    layouts.validate(base, cfg.goal_clearance)
-    if cfg.obstacle_jitter == 0 or not base.jitter_obstacles or not base.obstacles:
-        return [base] * cfg.start_variants
-    out = []
-    for _ in range(cfg.start_variants):
-        for _ in range(tries):
-            lay = layouts.jitter(base, rng, cfg.obstacle_jitter)
-            try:
-                layouts.validate(lay, cfg.goal_clearance)
-            except LayoutError:
-                continue
-            out.append(lay)
-            break
-        else:
-            raise LayoutError(
-                f"layout {base.name!r}: obstacle_jitter {cfg.obstacle_jitter} m keeps blocking the start"
-            )
-    return out
-
-
-def build_bank_arrays(
-    variants: list[Layout],
-    slots: tuple[Obstacle, ...],
-    cfg: EnvConfig,
-    rng: np.random.Generator,
-    goals_of: Goals | None = None,
-) -> dict[str, np.ndarray]:
-    """Host arrays of the bank except the scans (see :class:`StartBank`). ``goals_of`` holds goal
-    candidates already drawn. Raises LayoutError when a variant has no reachable goal."""
-    n = len(variants)
-    goals_of = {} if goals_of is None else goals_of
-    goals = np.zeros((n, cfg.goal_candidates, 2), np.float32)
-    paths = np.zeros((n, cfg.goal_candidates), np.float32)
-    poses = np.zeros((n, len(slots), 3), np.float32)
-    qpos = np.zeros((n, 3), np.float32)
-    shared = len({id(lay) for lay in variants}) == 1
-    for i, lay in enumerate(variants):
-        if id(lay) not in goals_of:
-            goals_of[id(lay)] = _goal_candidates(lay, cfg, rng)
-        g, p = goals_of[id(lay)]
-        slot_pose = _slot_poses(lay, slots)
-        if shared and n > 1:
-            # One shared layout: still draw each variant's goals afresh from the candidates.
-            k = rng.integers(0, cfg.goal_candidates, size=cfg.goal_candidates)
-            g, p = g[k], p[k]
-        goals[i], paths[i], poses[i] = g, p, slot_pose
-        qpos[i] = (*lay.start, rng.uniform(*lay.start_yaw))
-    mocap_pos = np.concatenate([poses[..., :2], np.zeros_like(poses[..., :1])], axis=-1)
-    return {
-        "qpos": qpos,
-        "obstacles": poses,
-        "mocap_pos": mocap_pos.astype(np.float32),
-        "mocap_quat": _yaw_quat(poses[..., 2]).astype(np.float32),
-        "goals": goals,
-        "goal_path": paths,
-    }
-
-
 # --- the environment --------------------------------------------------------------------------------------
 
 
@@ -303,7 +128,8 @@ class NavEnv:
     reward_config: RewardConfig
     robot: robot_lib.RobotProfile
     layout: Layout
-    """The arena's base layout (for ``random``: the empty room)."""
+    """The model's layout: the arena's (for ``random``: the empty room; for ``mix`` and ``heldout``: the
+    empty canvas enclosing every variant)."""
     variants: tuple[Layout, ...]
     """The bank's layouts, one per variant (indexed by ``EnvState.variant``)."""
     slots: tuple[Obstacle, ...]
@@ -374,9 +200,13 @@ class NavEnv:
         return jnp.concatenate([ranges / self.config.lidar_max_range, extra]).astype(jnp.float32)
 
     def _sample_start(self, key: jax.Array) -> _Start:
-        c, b = self.config, self.bank
         kv, kg, kn = jax.random.split(key, 3)
-        v = jax.random.randint(kv, (), 0, b.qpos.shape[0])
+        v = jax.random.randint(kv, (), 0, self.bank.qpos.shape[0])
+        return self._start_of(v, kg, kn)
+
+    def _start_of(self, v: jax.Array, kg: jax.Array, kn: jax.Array) -> _Start:
+        """The start of bank variant ``v`` with a goal drawn by ``kg`` and lidar noise by ``kn``."""
+        c, b = self.config, self.bank
         g = jax.random.randint(kg, (), 0, b.goals.shape[1])
         ranges = lidar.add_noise(b.scan[v], kn, c.lidar_noise, c.lidar_min_range, c.lidar_max_range)
         goal = b.goals[v, g]
@@ -433,7 +263,17 @@ class NavEnv:
     def reset(self, key: jax.Array) -> EnvState:
         """A fresh episode from a random bank variant and goal."""
         key, k = jax.random.split(key)
-        s = self._sample_start(k)
+        return self._fresh(key, self._sample_start(k))
+
+    def reset_to(self, key: jax.Array, variant: jax.Array) -> EnvState:
+        """A fresh episode from bank variant ``variant`` (int, taken modulo the bank size) and a random goal
+        of it."""
+        key, k = jax.random.split(key)
+        _, kg, kn = jax.random.split(k, 3)
+        v = jnp.asarray(variant, jnp.int32) % self.num_variants
+        return self._fresh(key, self._start_of(v, kg, kn))
+
+    def _fresh(self, key: jax.Array, s: _Start) -> EnvState:
         data = self._place(self.data0, s, jnp.array(True))
         zero_terms = {t: jnp.float32(0) for t in reward.TERMS}
         return EnvState(
@@ -454,9 +294,20 @@ class NavEnv:
             reward_terms=zero_terms,
         )
 
+    @property
+    def procedural(self) -> bool:
+        """Whether the bank holds one procedural layout per variant (``mix``, ``heldout``)."""
+        return self.config.arena in PROCEDURAL_ARENAS
+
     def reset_batch(self, key: jax.Array, n: int) -> EnvState:
-        """``n`` independent resets, leading axis n."""
-        return jax.vmap(self.reset)(jax.random.split(key, n))
+        """``n`` independent resets, leading axis n. On a procedural bank they start on distinct layouts
+        (a random permutation of the bank, repeated when ``n`` exceeds it); elsewhere each draws its variant."""
+        keys = jax.random.split(key, n)
+        if not self.procedural:
+            return jax.vmap(self.reset)(keys)
+        n_var = self.num_variants
+        perms = [jax.random.permutation(jax.random.fold_in(key, r), n_var) for r in range(-(-n // n_var))]
+        return jax.vmap(self.reset_to)(keys, jnp.concatenate(perms)[:n])
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Apply ``action`` (2,) in [-1, 1] for one control period; finished episodes restart inside."""
@@ -531,10 +382,10 @@ def _validated(
     fields = (env or EnvConfig()).model_dump()
     fields.update(overrides)
     fields["arena"] = arena
-    cfg = config_lib.from_dict(
+    ec, rc = config_lib.env_sections(
         {"env": fields, "reward": (reward_cfg or RewardConfig()).model_dump()}, source="for darcjax.env.make"
     )
-    return cfg.env.resolved(), cfg.reward
+    return ec.resolved(), rc
 
 
 def make(
@@ -548,35 +399,33 @@ def make(
 
 
 def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
-    """Build a :class:`NavEnv` on layout ``base`` (for ``cfg.arena == 'random'`` the bank draws
-    procedural layouts instead). ``cfg`` and ``rc`` are taken as validated (its automatic fields are
-    decided here, :meth:`EnvConfig.resolved`). Raises LayoutError."""
+    """Build a :class:`NavEnv` on layout ``base`` (for ``random`` and the procedural banks the bank draws
+    its layouts instead). ``cfg`` and ``rc`` are taken as validated (its automatic fields are decided here,
+    :meth:`EnvConfig.resolved`). The bank comes from the cache when ``env.bank_cache`` holds it (see
+    :mod:`darcjax.env.bank`). Raises LayoutError."""
     cfg = cfg.resolved()
     prof = robot_lib.profile(cfg.robot)
-    rng = np.random.default_rng(cfg.layout_seed)
-    goals: Goals = {}
-    variants = _variants(base, cfg, rng, goals)
-    slots = _slots(cfg.arena, base)
-    arrays = build_bank_arrays(variants, slots, cfg, rng, goals)
+    path = bank_lib.cache_path(base, cfg) if cfg.bank_cache else None
+    key = path.stem if path is not None else ""
+    host = bank_lib.load(path, key) if path is not None else None
+    cached = host is not None
+    if host is None:
+        host = bank_lib.host_bank(base, cfg)
+    arrays = dict(host.arrays)
     first = tuple(
         replace(ob, x=float(p[0]), y=float(p[1]), yaw=float(p[2]))
-        for ob, p in zip(slots, arrays["obstacles"][0], strict=True)
+        for ob, p in zip(host.slots, arrays["obstacles"][0], strict=True)
     )
-    # Obstacles that are the same in every variant never move: world geoms, no mocap bodies (cheaper).
-    poses = arrays["obstacles"]
-    fixed = cfg.arena != "random" and (poses.shape[1] == 0 or float(np.ptp(poses, axis=0).max()) == 0.0)
-    if fixed:
-        for k in ("mocap_pos", "mocap_quat"):
-            arrays[k] = arrays[k][:, :0]
+    model_base = host.base
     xml = mjcf.build(
-        base.bounds,
-        tuple(base.walls),
-        () if fixed else first,
+        model_base.bounds,
+        tuple(model_base.walls),
+        () if host.fixed else first,
         prof,
         cfg.control_dt / cfg.substeps,
         cfg.contacts,
-        base.height,
-        fixed=first if fixed else (),
+        model_base.height,
+        fixed=first if host.fixed else (),
     )
     mj_model = mujoco.MjModel.from_xml_string(xml)
     mj_data = mujoco.MjData(mj_model)
@@ -584,44 +433,34 @@ def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
     model = mjx.put_model(mj_model)
     data0 = mjx.put_data(mj_model, mj_data)
 
+    def bank_of(arrs: dict[str, np.ndarray]) -> StartBank:
+        return StartBank(**{k: jnp.asarray(arrs.get(k, np.zeros((0,), np.float32))) for k in bank_lib.ARRAYS})
+
     env_obj = NavEnv(
         config=cfg,
         reward_config=rc,
         robot=prof,
-        layout=base,
-        variants=tuple(variants),
-        slots=slots,
+        layout=model_base,
+        variants=host.variants,
+        slots=host.slots,
         mj_model=mj_model,
         model=model,
         data0=data0,
-        bank=StartBank(scan=jnp.zeros((0,)), **{k: jnp.asarray(v) for k, v in arrays.items()}),
+        bank=bank_of(arrays),
         xml=xml,
         observation_size=observation_size(cfg),
     )
-    scans = _start_scans(env_obj, arrays)
-    bank = env_obj.bank.replace(scan=scans)
-    return replace(env_obj, bank=bank)
+    if not cached:
 
+        def scan_at(qpos: jax.Array, mocap_pos: jax.Array, mocap_quat: jax.Array) -> jax.Array:
+            d = env_obj.data0.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
+            d = mjx.kinematics(env_obj.model, d)
+            return env_obj.scan(d, qpos)
 
-def _start_scans(env: NavEnv, arrays: dict[str, np.ndarray], chunk: int = 256) -> jax.Array:
-    """Noise-free start scans (N, B) m, cast with mjx after forward kinematics of each variant."""
-
-    def one(qpos: jax.Array, mocap_pos: jax.Array, mocap_quat: jax.Array) -> jax.Array:
-        d = env.data0.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
-        d = mjx.kinematics(env.model, d)
-        return env.scan(d, qpos)
-
-    fn = jax.jit(jax.vmap(one))
-    n = arrays["qpos"].shape[0]
-    out = []
-    for i in range(0, n, chunk):
-        sl = slice(i, min(n, i + chunk))
-        q, mp, mq = arrays["qpos"][sl], arrays["mocap_pos"][sl], arrays["mocap_quat"][sl]
-        pad = chunk - q.shape[0]  # pad to one shape so the scan compiles once
-        if pad and n > chunk:
-            q, mp, mq = (np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in (q, mp, mq))
-        out.append(np.asarray(fn(q, mp, mq))[: sl.stop - sl.start])
-    return jnp.asarray(np.concatenate(out), jnp.float32)
+        arrays["scan"] = bank_lib.start_scans(scan_at, arrays)
+        if path is not None:
+            bank_lib.save(path, key, replace(host, arrays=arrays))
+    return replace(env_obj, bank=bank_of(arrays))
 
 
 __all__ = ["EnvState", "EpisodeMetrics", "LayoutError", "NavEnv", "StartBank", "make"]
