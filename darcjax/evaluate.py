@@ -1,12 +1,17 @@
 """``python -m darcjax.evaluate``: the paper's protocol (random tasks, greedy acting rule, no noise) on any arena.
 
-    python -m darcjax.evaluate --run runs/NAME [--arena NAME] [--episodes 1000] [--json PATH]
-                               [--checkpoint best|last|STEP] [--plot PATH]
+    python -m darcjax.evaluate --run runs/NAME [--arena NAME | --suite heldout] [--episodes 1000]
+                               [--json PATH] [--checkpoint best|last|STEP] [--plot PATH]
 
 Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
 collision_rate, timeout_rate, mean_path_length_m, spl, episodes and checkpoint (what was loaded: a run
 without a best checkpoint falls back to its last one, and says so). ``--plot`` draws a sample of
 trajectories, each over the layout its episode ran in.
+
+``--suite heldout`` evaluates on every held-out set (``corridor_3m_test``, ``corridor_2m_test``, ``heldout``,
+``maze``; :data:`darcjax.env.families.HELDOUT_SUITE`), ``--episodes`` episodes each (on ``heldout`` one on each
+of its layouts, in order), and prints one table, one row per set pooled over the seeds; the JSON holds each
+set's figures under ``sets`` (with its ``per_seed`` figures).
 """
 
 from __future__ import annotations
@@ -22,7 +27,11 @@ import numpy as np
 from darcjax import cli
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import ARENAS, Config, ConfigError
+from darcjax.env.families import HELDOUT_SUITE
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
+
+SUITES = {"heldout": tuple(HELDOUT_SUITE)}
+"""Named groups of arenas ``--suite`` evaluates on."""
 
 
 def load_checkpoint(
@@ -92,19 +101,25 @@ def _evaluate(
     run_dir: str | Path, arena: str | None, episodes: int, which: str, log: Callable[[str], None]
 ) -> tuple[dict, Outcomes, Config, Any]:
     """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts)."""
-    from darcjax.train import evaluate_agent
-    from darcjax.trainer import make_trainer
+    loaded = load_checkpoint(run_dir, which, log)
+    return _evaluate_loaded(loaded, arena, episodes, which)
 
-    cfg, seeds, agent_state, step, source = load_checkpoint(run_dir, which, log)
+
+def _evaluate_loaded(
+    loaded: tuple[Config, int, Any, int, str], arena: str | None, episodes: int, which: str
+) -> tuple[dict, Outcomes, Config, Any]:
+    """Evaluate a checkpoint already loaded (:func:`load_checkpoint`'s tuple) on ``arena``."""
+    from darcjax.train import evaluate_agent
+    from darcjax.trainer import make_evaluator
+
+    cfg, seeds, agent_state, step, source = loaded
     arena = arena or cfg.train.eval_arena or cfg.env.arena
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
-    # Evaluation never touches the pools: build them as small as the config allows (no mix, which would
-    # need an excellent pool of a batch's share).
-    tr = make_trainer(cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1, "mix_ratio": 0.0}))
-    fn = jax.jit(jax.vmap(tr.evaluate))
+    ev = make_evaluator(cfg)
+    fn = jax.jit(jax.vmap(ev.evaluate, in_axes=(0, 0, None)))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
-    out = evaluate_agent(tr, fn, agent_state, keys, episodes)
+    out = evaluate_agent(ev, fn, agent_state, keys, episodes)
     summary = summarize(out)
     summary.update(
         arena=arena,
@@ -113,7 +128,33 @@ def _evaluate(
         checkpoint_requested=which,
         per_seed=summarize_per_seed(out),
     )
-    return summary, out, cfg, tr.eval_env
+    return summary, out, cfg, ev.eval_env
+
+
+def evaluate_suite(
+    run_dir: str | Path,
+    suite: str = "heldout",
+    episodes: int = 1000,
+    which: str = "best",
+    log: Callable[[str], None] = print,
+) -> dict:
+    """A run's agent on every arena of ``suite`` (:data:`SUITES`), ``episodes`` episodes each: ``{"suite",
+    "env_steps", "checkpoint", "checkpoint_requested", "episodes", "sets": {arena: summary}}`` with each
+    set's :func:`darcjax.evaluation.summarize` figures and ``per_seed``."""
+    loaded = load_checkpoint(run_dir, which, log)
+    sets = {}
+    for arena in SUITES[suite]:
+        summary, _, _, _ = _evaluate_loaded(loaded, arena, episodes, which)
+        sets[arena] = summary
+    _, _, _, step, source = loaded
+    return {
+        "suite": suite,
+        "env_steps": step,
+        "checkpoint": source,
+        "checkpoint_requested": which,
+        "episodes": episodes,
+        "sets": sets,
+    }
 
 
 def format_table(summary: dict) -> str:
@@ -125,10 +166,25 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+SUITE_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "spl", "mean_path_length_m", "episodes")
+
+
+def format_suite_table(result: dict) -> str:
+    """One row per set of :func:`evaluate_suite`'s result: success, collision and timeout rates, SPL, the
+    mean path length of successful episodes (m) and the episode count, pooled over seeds."""
+    width = max(len(a) for a in result["sets"])
+    lines = [f"{'set':<{width}} " + " ".join(f"{c:>18}" for c in SUITE_COLUMNS)]
+    for arena, s in result["sets"].items():
+        lines.append(f"{arena:<{width}} " + " ".join(f"{s[c]:>18.4g}" for c in SUITE_COLUMNS))
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
-    p.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
+    where.add_argument("--suite", choices=tuple(SUITES), help="evaluate on every arena of this suite")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--checkpoint", default="best", help="best (default), last, or an env-step number")
     p.add_argument("--json", help="write the results here")
@@ -141,6 +197,21 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--episodes must be at least 1 (got {a.episodes})")
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
+    if a.suite:
+        if a.plot:
+            p.error("--plot draws one arena's episodes: use it with --arena, not --suite")
+        try:
+            result = evaluate_suite(run_dir, a.suite, a.episodes, a.checkpoint, print)
+        except (ConfigError, FileNotFoundError, ValueError) as e:
+            p.error(str(e))
+        print(
+            f"suite {a.suite}: {a.episodes} episodes per set, checkpoint {result['checkpoint']} at "
+            f"{result['env_steps']} env steps"
+        )
+        print(format_suite_table(result))
+        if a.json:
+            Path(a.json).write_text(json.dumps(result, indent=1))
+        return 0
     try:
         summary, out, _, eval_env = _evaluate(run_dir, a.arena, a.episodes, a.checkpoint, print)
     except (ConfigError, FileNotFoundError, ValueError) as e:

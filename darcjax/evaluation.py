@@ -38,20 +38,28 @@ class Outcomes:
     under the ``random`` arena, or with obstacle jitter, variants differ in their obstacles). None: unknown."""
 
 
-def make_rollout(env: Any, agent: Any, num_envs: int, num_traces: int = 8) -> Callable[..., Outcomes]:
-    """Return ``rollout(agent_state, key) -> Outcomes`` running every environment until its first episode ends.
+def make_rollout(
+    env: Any, agent: Any, num_envs: int, num_traces: int = 8, sweep: bool = False
+) -> Callable[..., Outcomes]:
+    """Return ``rollout(agent_state, key, first=0) -> Outcomes`` running every environment until its first
+    episode ends.
 
     ``env`` must be built with evaluation settings (no lidar noise). The loop stops as soon as all episodes have
-    ended, or after ``env.max_steps`` steps (every episode ends by then through truncation).
+    ended, or after ``env.max_steps`` steps (every episode ends by then through truncation). Each episode
+    starts from a random bank variant, or with ``sweep`` environment i from variant ``first + i`` (modulo the
+    bank size; ``first`` an int32 scalar, so rounds of ``num_envs`` episodes go through the bank in order:
+    one episode on each layout of a procedural bank).
     """
     max_steps = env.config.max_steps
     num_traces = min(num_traces, num_envs)
     step = jax.vmap(env.step)
     reset = jax.vmap(env.reset)
+    reset_to = jax.vmap(env.reset_to)
 
-    def rollout(agent_state: Any, key: jax.Array) -> Outcomes:
+    def rollout(agent_state: Any, key: jax.Array, first: jax.Array | int = 0) -> Outcomes:
         key, reset_key = jax.random.split(key)
-        state = reset(jax.random.split(reset_key, num_envs))
+        keys = jax.random.split(reset_key, num_envs)
+        state = reset_to(keys, first + jnp.arange(num_envs)) if sweep else reset(keys)
         traj = jnp.full((max_steps + 1, num_traces, 2), jnp.nan).at[0].set(_position(state)[:num_traces])
         record = empty_record(num_envs)
         goal = state.goal[:num_traces]

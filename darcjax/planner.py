@@ -372,11 +372,12 @@ class Recording:
 
 def make_planner_rollout(
     env: Any, planner: Planner, num_envs: int, record: bool = False, num_traces: int = 8
-) -> Callable[[jax.Array], tuple[Outcomes, Recording | None]]:
-    """``rollout(reset_keys) -> (Outcomes, Recording | None)``: reset ``num_envs`` environments from
-    ``reset_keys`` (num_envs,) keys, plan each episode once, then step (vmapped, inside one
-    ``lax.while_loop``) until every environment's first episode has ended (at most ``env.config.max_steps``
-    steps). Outcomes follow :func:`darcjax.evaluation.make_rollout`; with ``record`` the transitions too."""
+) -> Callable[..., tuple[Outcomes, Recording | None]]:
+    """``rollout(reset_keys, variants=None) -> (Outcomes, Recording | None)``: reset ``num_envs`` environments
+    from ``reset_keys`` (num_envs,) keys (on bank variants ``variants`` (num_envs,) int where given, else
+    random ones), plan each episode once, then step (vmapped, inside one ``lax.while_loop``) until every
+    environment's first episode has ended (at most ``env.config.max_steps`` steps). Outcomes follow
+    :func:`darcjax.evaluation.make_rollout`; with ``record`` the transitions too."""
     max_steps = env.config.max_steps
     num_traces = min(num_traces, num_envs)
     step = jax.vmap(env.step)
@@ -384,8 +385,13 @@ def make_planner_rollout(
     act = jax.vmap(planner.act)
     obs_size, act_size = env.observation_size, env.action_size
 
-    def rollout(reset_keys: jax.Array) -> tuple[Outcomes, Recording | None]:
-        state = jax.vmap(env.reset)(reset_keys)
+    def rollout(
+        reset_keys: jax.Array, variants: jax.Array | None = None
+    ) -> tuple[Outcomes, Recording | None]:
+        if variants is None:
+            state = jax.vmap(env.reset)(reset_keys)
+        else:
+            state = jax.vmap(env.reset_to)(reset_keys, variants)
         ps = begin(state)
         rec = empty_record(num_envs)
         traj = jnp.full((max_steps + 1, num_traces, 2), jnp.nan).at[0].set(state.data.qpos[:num_traces, :2])

@@ -92,7 +92,7 @@ def compiled(tr: Trainer) -> _Compiled:
         init=jax.jit(jax.vmap(tr.init)),
         warmup=jax.jit(jax.vmap(tr.warmup)),
         chunk=jax.jit(jax.vmap(tr.chunk, in_axes=(0, None))),
-        evaluate=jax.jit(jax.vmap(tr.evaluate)),
+        evaluate=jax.jit(jax.vmap(tr.evaluate, in_axes=(0, 0, None))),
         check=jax.jit(check),
     )
 
@@ -119,12 +119,15 @@ def evaluate_agent(
 ) -> Outcomes:
     """Greedy outcomes of ``episodes`` episodes per seed, in rounds of ``train.eval_envs`` environments:
     per-episode fields (seeds, episodes); the traced trajectories and goals are the first round's.
-    ``agent_state`` and ``key`` have a leading seed axis."""
-    rounds = math.ceil(episodes / tr.config.train.eval_envs)
+    ``agent_state`` and ``key`` have a leading seed axis; ``evaluate_fn(agent_state, keys, first)`` (see
+    :func:`compiled`) gets each round's first episode index (round r: r * eval_envs), so on a procedural bank
+    the episodes run on its layouts in order."""
+    n_envs = tr.config.train.eval_envs
+    rounds = math.ceil(episodes / n_envs)
     outs = []
     for r in range(rounds):
         keys = jax.vmap(lambda k, r=r: jax.random.fold_in(k, r))(key)
-        outs.append(jax.device_get(evaluate_fn(agent_state, keys)))
+        outs.append(jax.device_get(evaluate_fn(agent_state, keys, np.int32(r * n_envs))))
     per_episode = (
         "success",
         "collision",
@@ -253,7 +256,7 @@ def run(
 
     chunk = fns.chunk.lower(state, 0).compile()
     # Compiled here so that the first evaluation's compile does not count as training wall time.
-    evaluate_fn = fns.evaluate.lower(state.agent, _eval_key(tc.seed, 0, seeds)).compile()
+    evaluate_fn = fns.evaluate.lower(state.agent, _eval_key(tc.seed, 0, seeds), np.int32(0)).compile()
     compile_s = time.perf_counter() - t0
     log(
         f"compiled in {compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env steps, "

@@ -7,7 +7,8 @@
 - ``chunk(state, iteration) -> (TrainState, ChunkStats)``: ``train.chunk_iterations`` iterations as one
   ``lax.scan``; ``iteration`` (an unbatched int) is the global iteration the chunk starts at, so the
   every-K re-partition is a real branch even when seeds are vmapped;
-- ``evaluate(agent_state, key) -> Outcomes``: greedy episodes on the evaluation arena.
+- ``evaluate(agent_state, key, first) -> Outcomes``: greedy episodes on the evaluation arena (on a procedural
+  bank, environment i starts on layout ``first + i``: rounds sweep the bank in order).
 
 :func:`make_train` composes them into one function ``train(key) -> (TrainState, ChunkStats)`` compiling a
 whole run (the PureJaxRL shape), used by tests and notebooks. ``python -m darcjax.train`` drives the same
@@ -31,6 +32,7 @@ from flax import struct
 from darcjax import env as envlib
 from darcjax.algo import Transition, make_agent, pools
 from darcjax.config import Config
+from darcjax.env.families import HELDOUT_SUITE
 from darcjax.evaluation import Outcomes, make_rollout
 
 
@@ -86,17 +88,37 @@ class Trainer:
     steps_per_chunk: int
 
 
+@dataclass(frozen=True)
+class Evaluator:
+    """Greedy evaluation alone (no training env, no pools): ``evaluate(agent_state, key, first) -> Outcomes``
+    on ``eval_env``, ``train.eval_envs`` episodes at a time (see :func:`make_evaluator`)."""
+
+    config: Config
+    eval_env: Any
+    agent: Any
+    evaluate: Callable[[Any, jax.Array, Any], Outcomes]
+
+
+def make_evaluator(config: Config) -> Evaluator:
+    """The evaluation of ``config``: its agent on ``train.eval_arena`` (default: the training arena),
+    :func:`make_eval_env`; on a procedural bank the episodes sweep its layouts in order."""
+    eval_env = make_eval_env(config, config.train.eval_arena or config.env.arena)
+    agent = make_agent(config.agent, eval_env.observation_size, eval_env.action_size)
+    rollout = make_rollout(eval_env, agent, config.train.eval_envs, sweep=eval_env.procedural)
+    return Evaluator(config, eval_env, agent, rollout)
+
+
 def make_trainer(config: Config, demonstrations: Transition | None = None) -> Trainer:
     """Build the pure pieces of a run from ``config`` (see the module docstring)."""
     ec, tc, pc = config.env, config.train, config.pools
     env = envlib.make(ec.arena, ec, config.reward)
-    eval_env = envlib.make(tc.eval_arena or ec.arena, ec, config.reward, lidar_noise=0.0, obstacle_jitter=0.0)
+    ev = make_evaluator(config)
+    eval_env = ev.eval_env
     agent = make_agent(config.agent, env.observation_size, env.action_size)
     pools.check_memory(pc, env.observation_size, env.action_size)
     n_envs = ec.num_envs
     warmup_iterations = math.ceil(tc.warmup_transitions / n_envs)
     batch = config.agent.batch_size
-    reset_batch = jax.vmap(env.reset)
     step_batch = jax.vmap(env.step)
 
     def init(key: jax.Array) -> TrainState:
@@ -104,7 +126,8 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
         return TrainState(
             agent=agent.init(k_agent),
             pools=pools.init(pc, env.observation_size, env.action_size, demonstrations),
-            env=reset_batch(jax.random.split(k_env, n_envs)),
+            # On a procedural bank (the mix) every environment starts on its own layout.
+            env=env.reset_batch(k_env, n_envs),
             key=k_run,
             env_steps=jnp.int32(0),
         )
@@ -180,8 +203,6 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
         stats["threshold"] = p.threshold
         return state, ChunkStats(**stats)
 
-    rollout = make_rollout(eval_env, agent, tc.eval_envs)
-
     return Trainer(
         config=config,
         env=env,
@@ -190,10 +211,18 @@ def make_trainer(config: Config, demonstrations: Transition | None = None) -> Tr
         init=init,
         warmup=warmup,
         chunk=chunk,
-        evaluate=rollout,
+        evaluate=ev.evaluate,
         warmup_iterations=warmup_iterations,
         steps_per_chunk=tc.chunk_iterations * n_envs,
     )
+
+
+def make_eval_env(config: Config, arena: str) -> Any:
+    """The env greedy evaluations run in: the config's env on ``arena``, without lidar noise or obstacle
+    jitter, with the least settings a held-out set needs (:data:`darcjax.env.families.HELDOUT_SUITE`)."""
+    ec = config.env
+    need = {k: max(v, getattr(ec, k)) for k, v in HELDOUT_SUITE.get(arena, {}).items()}
+    return envlib.make(arena, ec, config.reward, lidar_noise=0.0, obstacle_jitter=0.0, **need)
 
 
 def num_chunks(config: Config) -> int:

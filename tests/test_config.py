@@ -15,7 +15,8 @@ def test_shipped_configs_all_load():
         "quick",
         "corridor_3m",
         "corridor_2m",
-        "maze",
+        "general",
+        "general_cpu",
         "ddpg",
         "td3",
         "da_ddpg",
@@ -47,7 +48,7 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
     ("override", "pattern"),
     [
         ("env.num_envs=0", r"env\.num_envs: Input should be greater than 0 \(got 0\)"),
-        ("env.arena=moon", r"env\.arena: Input should be 'open', .*'random' \(got 'moon'\)"),
+.*'random', 'mix' or 'heldout' \(got 'moon'\)"),
         ("agent.algo=sac", r"agent\.algo: Input should be 'darc', 'td3', 'ddpg' or 'da_ddpg' \(got 'sac'\)"),
         ("pools.mix_ratio=1.5", r"pools\.mix_ratio: Input should be less than or equal to 1 \(got 1.5\)"),
         ("agent.gamma=1.0", r"agent\.gamma: Input should be less than 1"),
@@ -102,10 +103,10 @@ def test_overrides_parse_yaml_values():
 
 
 def test_base_merges_field_by_field(tmp_path):
-    (tmp_path / "a.yaml").write_text("env:\n  arena: maze\n  num_envs: 7\nagent:\n  tau: 0.01\n")
+    (tmp_path / "a.yaml").write_text("env:\n  arena: corridor_2m\n  num_envs: 7\nagent:\n  tau: 0.01\n")
     (tmp_path / "b.yaml").write_text("base: a.yaml\nenv:\n  num_envs: 9\n")
     c = cfglib.load(tmp_path / "b.yaml")
-    assert (c.env.arena, c.env.num_envs, c.agent.tau) == ("maze", 9, 0.01)
+    assert (c.env.arena, c.env.num_envs, c.agent.tau) == ("corridor_2m", 9, 0.01)
     (tmp_path / "loop.yaml").write_text("base: loop.yaml\n")
     with pytest.raises(ConfigError, match="includes itself"):
         cfglib.load(tmp_path / "loop.yaml")
@@ -140,7 +141,7 @@ def test_replace_validates():
         c.replace(nope={"a": 1})
 
 
-@pytest.mark.parametrize("name", ["corridor_3m", "corridor_2m", "maze", "darc_pee", "peemef_darc"])
+@pytest.mark.parametrize("name", ["corridor_3m", "corridor_2m", "general", "darc_pee", "peemef_darc"])
 def test_shipped_gpu_configs_keep_the_whole_run_in_the_ordinary_pool(name):
     # Overwriting the first 1M of corridor_3m's 2.03M transitions undid the learned policy (docs/results.md).
     from darcjax.trainer import stored_transitions

@@ -82,6 +82,8 @@ def test_every_shipped_config_builds_a_trainer():
                 "pools.excellent_capacity=10",
                 "agent.batch_size=8",
                 "env.num_envs=2",
+                "env.mix_layouts=4",  # the general configs' banks, small
+                "env.heldout_layouts=4",
                 "train.eval_envs=2",
             ],
         )

@@ -257,16 +257,20 @@ def draw_layout(
     config's start settings, validated, with its goal candidates, shortest paths and start yaw: a pure
     function of its arguments. Draws again (same generator) while a draw cannot be used."""
     rng = families.rng_for(purpose, entropy, family, index)
+    last = None
     for _ in range(TRIES):
         lay = family.draw(rng, cfg)
         try:
             lay = _with_start(lay, cfg, rng)
             layouts.validate(lay, cfg.goal_clearance)
             goals, paths = _goal_candidates(lay, cfg, rng)
-        except LayoutError:
+        except LayoutError as e:
+            last = e
             continue
         return lay, goals, paths, float(rng.uniform(*lay.start_yaw))
-    raise LayoutError(f"family {family.name!r}: layout {index} was not usable in {TRIES} draws")
+    raise LayoutError(
+        f"family {family.name!r}: layout {index} was not usable in {TRIES} draws (last: {last})"
+    )
 
 
 def build_bank_arrays(
@@ -327,7 +331,7 @@ def _procedural(cfg: EnvConfig) -> HostBank:
     return HostBank(families.canvas(variants, cfg.arena), tuple(variants), slots, False, arrays)
 
 
-def host_bank(base: Layout, cfg: EnvConfig) -> HostBank:
+def host_bank(base: Layout | None, cfg: EnvConfig) -> HostBank:
     """Everything of the bank but the scans, for arena ``cfg.arena`` on layout ``base`` (ignored by the
     procedural banks). ``cfg`` is resolved. Raises LayoutError."""
     if cfg.arena in PROCEDURAL_ARENAS:
@@ -391,7 +395,7 @@ def _code_digest() -> str:
     return h.hexdigest()
 
 
-def cache_key(base: Layout, cfg: EnvConfig) -> str:
+def cache_key(base: Layout | None, cfg: EnvConfig) -> str:
     """sha256 over what determines the bank of ``cfg`` (resolved) on ``base``."""
     import mujoco
     import scipy
@@ -400,14 +404,14 @@ def cache_key(base: Layout, cfg: EnvConfig) -> str:
 
     payload = {
         "fields": cfg.model_dump(exclude=set(_NOT_BANK)),
-        "base": layouts.layout_to_dict(base),
+        "base": None if base is None else layouts.layout_to_dict(base),
         "code": _code_digest(),
         "versions": [__version__, np.__version__, scipy.__version__, mujoco.__version__, jax.__version__],
     }
     return hashlib.sha256(json.dumps(payload, sort_keys=True, default=repr).encode()).hexdigest()
 
 
-def cache_path(base: Layout, cfg: EnvConfig) -> Path:
+def cache_path(base: Layout | None, cfg: EnvConfig) -> Path:
     return cache_dir() / "banks" / f"{cache_key(base, cfg)}.npz"
 
 

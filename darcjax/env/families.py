@@ -96,7 +96,10 @@ FAMILIES: dict[str, Family] = {
         layouts.CORRIDOR_SHAPES,
     ),
     "rooms": Family(
-        "rooms", 2, lambda rng, cfg: layouts.random_layout(rng, cfg.goal_clearance), _rooms_shapes()
+        "rooms",
+        2,
+        lambda rng, cfg: replace(layouts.random_layout(rng, cfg.goal_clearance), name="rooms"),
+        _rooms_shapes(),
     ),
     "corridor_3m": Family(
         "corridor_3m", 3, _jittered("corridor_3m"), _catalogue(layouts.corridor_3m().obstacles)

@@ -8,14 +8,15 @@ equals 4-connected reachability (no squeezing between two diagonal occupied cell
 Cell (row, col) = (iy, ix) has its centre at ``origin + ((ix + 0.5) * resolution, (iy + 0.5) * resolution)``.
 
 - :func:`rasterise` (NumPy, build time; each surface on the cells near it only).
-- :func:`distance_field` (NumPy + SciPy's Dijkstra on a CSR graph built directly, build time): metres from
-  a source cell, ``inf`` where unreachable.
+- :func:`distance_field` (NumPy + SciPy's Dijkstra on the grid's 8-neighbour lattice, build time): metres
+  from a source cell, ``inf`` where unreachable.
 - :func:`distance_field_jax` (jit/vmap-able): the same field by Bellman-Ford relaxation sweeps, for planners
   that run inside compiled code.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -89,31 +90,45 @@ def rasterise(layout: Layout, resolution: float, inflate: float) -> OccupancyGri
     return OccupancyGrid(occupied, (x0, y0), resolution)
 
 
-def _csr(free: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The 8-connected graph between free cells of a (H, W) mask as CSR arrays (indptr, indices, cost in
-    cells), each row's columns in increasing order: the canonical form of the edge list, built directly."""
+# Neighbour offsets (drow, dcol) in increasing flat index (row-major): the column order of a CSR row.
+_ORDER = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
+_ORDER_COST = np.array([math.sqrt(2.0) if dr and dc else 1.0 for dr, dc in _ORDER])
+
+
+@functools.lru_cache(maxsize=16)
+def _lattice(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """(indptr, indices) of the full 8-neighbour lattice of an (H, W) grid: 8 entries per cell in
+    :data:`_ORDER`, a neighbour off the grid replaced by the cell itself (its edge is never usable)."""
+    r, c = np.divmod(np.arange(h * w), w)
+    cols = [
+        np.where(
+            (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w), (r + dr) * w + c + dc, r * w + c
+        )
+        for dr, dc in _ORDER
+    ]
+    indices = np.stack(cols, axis=1).ravel()
+    indices.flags.writeable = False
+    return np.arange(0, 8 * h * w + 1, 8), indices
+
+
+def _graph(free: np.ndarray) -> csr_matrix:
+    """The 8-connected graph between free cells of a (H, W) mask on the full lattice: an edge that may not
+    be taken (an occupied end, a cut corner) weighs ``inf``, so it never shortens a path and Dijkstra relaxes
+    exactly the edges of the free graph, in the same order."""
     h, w = free.shape
-    n = h * w
     pad = np.pad(free, 1, constant_values=False)
 
     def at(dr: int, dc: int) -> np.ndarray:
         return pad[1 + dr : 1 + dr + h, 1 + dc : 1 + dc + w]
 
-    # Neighbour offsets in increasing flat index (row-major): the order of a canonical CSR row.
-    order = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))
-    ok = np.empty((n, 8), bool)
-    cost = np.empty(8)
-    for k, (dr, dc) in enumerate(order):
+    data = np.empty((h * w, 8))
+    for k, (dr, dc) in enumerate(_ORDER):
         m = free & at(dr, dc)
         if dr and dc:  # no corner cutting
             m = m & at(dr, 0) & at(0, dc)
-        ok[:, k] = m.ravel()
-        cost[k] = math.sqrt(2.0) if dr and dc else 1.0
-    offsets = np.array([dr * w + dc for dr, dc in order])
-    rows, slots = np.nonzero(ok)
-    indptr = np.zeros(n + 1, np.int64)
-    np.cumsum(ok.sum(axis=1), out=indptr[1:])
-    return indptr, rows + offsets[slots], cost[slots]
+        data[:, k] = np.where(m.ravel(), _ORDER_COST[k], np.inf)
+    indptr, indices = _lattice(h, w)
+    return csr_matrix((data.ravel(), indices, indptr), shape=(h * w, h * w))
 
 
 def distance_field(grid: OccupancyGrid, source: tuple[int, int]) -> np.ndarray:
@@ -124,9 +139,7 @@ def distance_field(grid: OccupancyGrid, source: tuple[int, int]) -> np.ndarray:
     out = np.full((h, w), np.inf)
     if not free[source]:
         return out
-    indptr, indices, cost = _csr(free)
-    graph = csr_matrix((cost, indices, indptr), shape=(h * w, h * w))
-    dist = dijkstra(graph, directed=True, indices=source[0] * w + source[1])
+    dist = dijkstra(_graph(free), directed=True, indices=source[0] * w + source[1])
     out = dist.reshape(h, w) * grid.resolution
     out[~free] = np.inf
     return out

@@ -400,7 +400,9 @@ class CorridorFamily:
     """A 2 m segment is placed across a corridor only if this much width (m) stays free beside it."""
     passage: float = 0.2
     """Free width (m) beyond twice the clearance that every cross-section keeps (bounding boxes)."""
-    goal_distance: tuple[float, float] = (2.0, math.inf)
+    goal_distance: tuple[float, float] = (2.0, 16.0)
+    """Straight-line start-goal distance (m): 16 m is about 600 steps at 0.26 m/s, inside the 1000-step
+    episode with detours."""
 
 
 CORRIDOR = CorridorFamily()

@@ -395,12 +395,12 @@ def make(
     :class:`EnvConfig` fields applied on top of ``env``; everything is validated (ConfigError on a bad
     field, LayoutError on a layout that cannot be used). Host work: the start bank (see module doc)."""
     cfg, rc = _validated(arena, env, reward, env_overrides)
-    return build(layouts.arena(cfg.arena), cfg, rc)
+    return build(None if cfg.arena in PROCEDURAL_ARENAS else layouts.arena(cfg.arena), cfg, rc)
 
 
-def build(base: Layout, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
-    """Build a :class:`NavEnv` on layout ``base`` (for ``random`` and the procedural banks the bank draws
-    its layouts instead). ``cfg`` and ``rc`` are taken as validated (its automatic fields are decided here,
+def build(base: Layout | None, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
+    """Build a :class:`NavEnv` on layout ``base`` (for ``random`` the bank draws its layouts instead; the
+    procedural banks take None: their model's layout is the canvas of their variants). ``cfg`` and ``rc`` are taken as validated (its automatic fields are decided here,
     :meth:`EnvConfig.resolved`). The bank comes from the cache when ``env.bank_cache`` holds it (see
     :mod:`darcjax.env.bank`). Raises LayoutError."""
     cfg = cfg.resolved()

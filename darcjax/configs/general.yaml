@@ -1,0 +1,37 @@
+# The recommended config for a policy to deploy: DARC with the excellent-experience mix (as
+# corridor_3m.yaml) trained on a mix of layout families, 4,096 environments, each starting on its own layout
+# from a bank of 4,096 (procedural corridors and rooms, and the paper's two corridors with their obstacles
+# jittered), evaluated during training on the procedural held-out set (1,000 layouts from seeds reserved
+# for evaluation, one episode each). After training:
+#   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
+# Sized for one GPU (pools ~5.3 GB). The batch size, updates per iteration, learning rates and run length
+# below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;
+# corridor_3m.yaml has 16), not measured: they are to be tuned on a GPU.
+base: corridor_3m.yaml
+env:
+  arena: mix
+  num_envs: 4096
+  mix:
+    corridor: 0.4
+    rooms: 0.3
+    corridor_3m: 0.15
+    corridor_2m: 0.15
+  mix_layouts: 4096
+  mix_jitter: 0.3
+agent:
+  batch_size: 1024  # to be tuned on a GPU
+  actor_lr: 1.0e-4  # to be tuned on a GPU
+  critic_lr: 1.0e-3  # to be tuned on a GPU
+pools:
+  ordinary_capacity: 20200000  # holds the whole run (20.07M transitions + the warm-up), as corridor_3m.yaml does
+  excellent_capacity: 2000000
+train:
+  total_env_steps: 20000000  # to be tuned on a GPU
+  warmup_transitions: 40960
+  updates_per_iteration: 16  # to be tuned on a GPU
+  chunk_iterations: 25
+  eval_every: 1024000
+  eval_arena: heldout
+  eval_envs: 1000
+  eval_episodes: 1000
+  checkpoint_every: 2048000

@@ -1,0 +1,134 @@
+"""The held-out benchmark cannot be trained on: its generator seeds differ from every training seed by a
+purpose word, its layouts are none of the training layouts, and configs refuse held-out sets as a training
+arena, a mix family or demonstration arenas."""
+
+import numpy as np
+import pytest
+
+from darcjax import config as cfglib
+from darcjax.config import HELDOUT_SETS, MIX_FAMILIES, ConfigError
+from darcjax.env import families, layouts
+from darcjax.env.families import FAMILIES, HELDOUT, HELDOUT_ENTROPY, TRAIN
+
+ENV = cfglib.EnvConfig()
+
+
+def _signature(lay):
+    """A layout's geometry, exactly: bounds, start and every obstacle's shape and pose."""
+    obs = tuple(sorted((o.shape, o.x, o.y, o.yaw) for o in lay.obstacles))
+    return (lay.bounds, lay.start, obs)
+
+
+def _raw(purpose, entropy, name, n):
+    fam = FAMILIES[name]
+    return [_signature(fam.draw(families.rng_for(purpose, entropy, fam, i), ENV)) for i in range(n)]
+
+
+def test_heldout_and_training_seeds_differ_by_their_purpose_word_whatever_the_training_seed():
+    # The seed of layout i of family f is SeedSequence(entropy, spawn_key=(purpose, f, i)): training seeds
+    # carry TRAIN, held-out ones HELDOUT, so even a training run with layout_seed = HELDOUT_ENTROPY gets
+    # other generator states than the held-out set, index for index.
+    assert TRAIN != HELDOUT
+    for name in ("corridor", "rooms"):
+        fam = FAMILIES[name]
+        held = {
+            tuple(np.random.SeedSequence(HELDOUT_ENTROPY, spawn_key=(HELDOUT, fam.key, i)).generate_state(4))
+            for i in range(1000)
+        }
+        assert len(held) == 1000
+        for entropy in (0, 1, 7, HELDOUT_ENTROPY):
+            train = {
+                tuple(np.random.SeedSequence(entropy, spawn_key=(TRAIN, fam.key, i)).generate_state(4))
+                for i in range(1000)
+            }
+            assert not held & train, (name, entropy)
+        # rng_for is exactly that seed
+        a = families.rng_for(HELDOUT, HELDOUT_ENTROPY, fam, 3).uniform(size=4)
+        b = np.random.default_rng(
+            np.random.SeedSequence(HELDOUT_ENTROPY, spawn_key=(HELDOUT, fam.key, 3))
+        ).uniform(size=4)
+        np.testing.assert_array_equal(a, b)
+    # the family words are distinct, and every bank a training config can build is drawn with TRAIN
+    assert len({f.key for f in FAMILIES.values()}) == len(FAMILIES)
+    for seed in (0, HELDOUT_ENTROPY):
+        purpose, entropy, plan = families.bank_plan(
+            cfglib.EnvConfig(arena="mix", layout_seed=seed, mix_layouts=8)
+        )
+        assert purpose == TRAIN and entropy == seed and len(plan) == 8
+    purpose, entropy, _ = families.bank_plan(cfglib.EnvConfig(arena="heldout"))
+    assert (purpose, entropy) == (HELDOUT, HELDOUT_ENTROPY)
+
+
+def test_no_heldout_layout_is_a_training_layout():
+    # The procedural held-out set's first 1000 layouts of each family (the raw draws the bank starts from)
+    # against the training banks of several seeds, and the named held-out sets against all of them.
+    held = {s for name in ("corridor", "rooms") for s in _raw(HELDOUT, HELDOUT_ENTROPY, name, 500)}
+    assert len(held) == 1000
+    named = {_signature(layouts.arena(n)) for n in ("corridor_3m_test", "corridor_2m_test", "maze")}
+    for seed in (0, 1, HELDOUT_ENTROPY):
+        for name in MIX_FAMILIES:
+            train = set(_raw(TRAIN, seed, name, 300))
+            assert not held & train, (seed, name)
+            assert not named & train, (seed, name)
+
+
+@pytest.mark.parametrize("arena", HELDOUT_SETS)
+def test_a_heldout_set_is_refused_as_the_training_arena(arena):
+    with pytest.raises(ConfigError, match=f"env.arena '{arena}' is a held-out set"):
+        cfglib.load(cfglib.builtin_config_path("quick"), [f"env.arena={arena}"])
+    # ... but is an evaluation arena
+    cfg = cfglib.load(cfglib.builtin_config_path("quick"), [f"train.eval_arena={arena}"])
+    assert cfg.train.eval_arena == arena
+
+
+@pytest.mark.parametrize("family", HELDOUT_SETS)
+def test_a_heldout_set_is_refused_as_a_mix_family(family):
+    with pytest.raises(ConfigError, match=f"{family} is held out"):
+        cfglib.load(cfglib.builtin_config_path("general"), [f"env.mix={{corridor: 1, {family}: 1}}"])
+
+
+def test_mix_weights_are_validated():
+    quick = cfglib.builtin_config_path("quick")
+    with pytest.raises(ConfigError, match="unknown family 'hall'"):
+        cfglib.load(quick, ["env.mix={hall: 1}"])
+    with pytest.raises(ConfigError, match="at least one family with a positive weight"):
+        cfglib.load(quick, ["env.mix={corridor: 0}"])
+    with pytest.raises(ConfigError, match="env.mix"):
+        cfglib.load(quick, ["env.mix={corridor: -1}"])
+    c = cfglib.load(quick, ["env.arena=mix", "env.mix={rooms: 2, corridor: 1}"])
+    assert c.env.mix_weights() == {"corridor": 1.0, "rooms": 2.0}
+    assert cfglib.from_dict(c.to_dict()) == c  # a mapping in YAML, the same config back
+
+
+def test_demonstrations_are_not_recorded_in_heldout_sets(tmp_path):
+    from darcjax import collect
+
+    for arena in HELDOUT_SETS:
+        with pytest.raises(SystemExit) as e:
+            collect.parse_args(
+                [
+                    "--config",
+                    str(cfglib.builtin_config_path("quick")),
+                    "--transitions",
+                    "10",
+                    "--out",
+                    str(tmp_path / "d.npz"),
+                    "--arenas",
+                    f"open,{arena}",
+                ]
+            )
+        assert e.value.code == 2
+
+
+def test_the_heldout_bank_is_its_reserved_layouts_in_order():
+    from darcjax.env import make
+
+    env = make("heldout", heldout_layouts=6, goal_candidates=4)
+    plan = families.assign(dict(families.HELDOUT_MIX), 6)
+    for v, (name, i) in zip(env.variants, plan, strict=True):
+        fam = FAMILIES[name]
+        first = fam.draw(families.rng_for(HELDOUT, HELDOUT_ENTROPY, fam, i), env.config)
+        assert (
+            v.obstacles == first.obstacles and v.bounds == first.bounds
+        )  # (each drew a usable layout first)
+    assert [v.name for v in env.variants] == ["corridor", "rooms"] * 3
