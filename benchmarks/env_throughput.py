@@ -1,6 +1,7 @@
 """Environment throughput: env steps/s of the vmapped ``NavEnv.step`` and of the lidar beams alone.
 
     python benchmarks/env_throughput.py --arena corridor_3m --num-envs 1,64,1024,4096 --steps 100
+    python benchmarks/env_throughput.py --arena mix --num-envs 256 --steps 100   # the layout mix
 
 One JSON line per batch size. Steps run as a jitted ``lax.scan`` of the vmapped step (random actions drawn
 inside the scan), compiled ahead of time and run once untimed before the best of three timed runs; results
@@ -104,6 +105,8 @@ def measure(env: NavEnv, arena: str, num_envs: int, steps: int, compiled: list[t
         "base_dynamics": env.config.base_dynamics,
         "obstacle_jitter": env.config.obstacle_jitter,
         "mocap_bodies": env.mj_model.nmocap,
+        "geoms": env.mj_model.ngeom,
+        "bank_variants": env.num_variants,
         "jax": jax.__version__,
         "mujoco": mujoco.__version__,
     }
@@ -121,6 +124,7 @@ def main() -> None:
         help="env.contacts (default: the config's auto rule)",
     )
     p.add_argument("--start-variants", type=int, default=None)
+    p.add_argument("--mix-layouts", type=int, default=None, help="env.mix_layouts (bank size of --arena mix)")
     p.add_argument("--substeps", type=int, default=None, help="env.substeps (default: the config's)")
     p.add_argument(
         "--obstacle-jitter",
@@ -141,6 +145,8 @@ def main() -> None:
         overrides["contacts"] = args.contacts == "on"
     if args.start_variants:
         overrides["start_variants"] = args.start_variants
+    if args.mix_layouts:
+        overrides["mix_layouts"] = args.mix_layouts
     if args.substeps:
         overrides["substeps"] = args.substeps
     if args.base_dynamics:

@@ -34,12 +34,13 @@ def test_draw_layouts_and_env_state(tmp_path):
 
 
 def test_every_arena_one_panel(tmp_path):
-    from darcjax.config import ARENAS
+    from darcjax.config import ARENAS, PROCEDURAL_ARENAS
 
-    fixed = {name: arena(name) for name in ARENAS}
+    # the procedural banks have no single layout (their layouts are an env's variants)
+    fixed = {name: arena(name) for name in ARENAS if name not in PROCEDURAL_ARENAS}
     fig = plotting.plot_arenas(fixed, ncols=4, path=str(tmp_path / "a.png"))
     assert (tmp_path / "a.png").stat().st_size > 10_000
-    assert [ax.get_title() for ax in fig.axes] == list(ARENAS)
+    assert [ax.get_title() for ax in fig.axes] == list(fixed)
     assert fig.get_size_inches().tolist() == [16.0, 8.0]
 
 

@@ -16,7 +16,8 @@ from darcjax.env.layouts import ARENAS as LAYOUTS  # noqa: E402
 from darcjax.env.layouts import Layout, LayoutError  # noqa: E402
 from darcjax.env.navigation import EnvState, EpisodeMetrics, NavEnv, StartBank, make  # noqa: E402
 
-ARENAS = (*LAYOUTS, "random")
-"""Names accepted by :func:`make`."""
+ARENAS = (*LAYOUTS, "random", "mix", "heldout")
+"""Names accepted by :func:`make`: the named layouts, ``random``, and the procedural banks ``mix`` and
+``heldout`` (:mod:`darcjax.env.families`)."""
 
 __all__ = ["ARENAS", "EnvState", "EpisodeMetrics", "Layout", "LayoutError", "NavEnv", "StartBank", "make"]

@@ -71,11 +71,13 @@ def build(
     contacts: bool,
     height: float = 0.5,
     fixed: tuple[Obstacle, ...] = (),
+    planes: bool = True,
 ) -> str:
     """MJCF for the enclosing ``bounds`` (xmin, xmax, ymin, ymax) as planes, interior ``static`` boxes
     (world body), ``movable`` obstacles (one mocap body each, at their current pose), ``fixed`` obstacles
     (world-body geoms at their pose), and the robot at the origin. ``timestep`` is the physics step in
-    seconds."""
+    seconds. ``planes`` False leaves the enclosing planes out (the procedural banks enclose each layout with
+    wall slots of their own)."""
     walls = "\n    ".join(
         f'<geom name="wall{i}" type="box" pos="{b.x:.9g} {b.y:.9g} {height}" '
         f'size="{b.hx:.9g} {b.hy:.9g} {height}" quat="{_quat_z(b.yaw)}" material="obstacle" '
@@ -104,7 +106,7 @@ def build(
     <geom contype="0" conaffinity="1" condim="1" solref="{max(4 * timestep, 0.02):.9g} 1"/>
   </default>
   <worldbody>
-    {_boundary_planes(bounds)}
+    {_boundary_planes(bounds) if planes else ""}
     {walls}
     {placed}
     {mocap}

@@ -426,6 +426,8 @@ def build(base: Layout | None, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
         cfg.contacts,
         model_base.height,
         fixed=first if host.fixed else (),
+        # A procedural bank's wall slots enclose each of its layouts: no planes at the canvas.
+        planes=cfg.arena not in PROCEDURAL_ARENAS,
     )
     mj_model = mujoco.MjModel.from_xml_string(xml)
     mj_data = mujoco.MjData(mj_model)
