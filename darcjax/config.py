@@ -103,6 +103,7 @@ class EnvConfig(_Section):
     """The navigation task (algorithm.md section 1, platform.md)."""
 
     arena: Literal[ARENAS] = "open"
+    """The layouts episodes run in (see :data:`ARENAS`); a training config refuses the :data:`HELDOUT_SETS`."""
     robot: Literal["waffle", "burger"] = "waffle"
     num_envs: PositiveInt = 64
     control_dt: Positive = 0.1
