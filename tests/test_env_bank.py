@@ -18,16 +18,22 @@ def reference():
         return {k: z[k] for k in z.files}
 
 
-@pytest.mark.parametrize("cache", [False, True], ids=["built", "cached"])
 @pytest.mark.parametrize("name", list(ref.CASES))
-def test_default_episodes_are_bit_identical_to_the_reference(
-    name, cache, reference, tmp_path_factory, monkeypatch
-):
-    monkeypatch.setenv("DARCJAX_CACHE_DIR", str(tmp_path_factory.getbasetemp() / "bank-cache"))
+def test_default_episodes_are_bit_identical_to_the_reference(name, reference, tmp_path, monkeypatch):
+    from darcjax.env import make
+
+    monkeypatch.setenv("DARCJAX_CACHE_DIR", str(tmp_path))
     arena, overrides = ref.CASES[name]
-    got = ref.rollout(arena, {**overrides, "bank_cache": cache})
+    got = ref.rollout(arena, overrides)  # built: nothing in the cache folder yet
     for k, v in got.items():
         np.testing.assert_array_equal(v, reference[f"{name}/{k}"], err_msg=f"{name}: {k}")
+    # the same env loaded from the cache file that build wrote: the same bank, bit for bit, and the same
+    # model (so the same episodes)
+    assert len(list((tmp_path / "banks").glob("*.npz"))) == 1
+    cached = make(arena, **overrides)
+    for k in ref.BANK_FIELDS:
+        assert ref.digest(np.asarray(getattr(cached.bank, k))) == reference[f"{name}/bank_{k}"], (name, k)
+    assert cached.xml == make(arena, bank_cache=False, **overrides).xml
 
 
 # --- the cache ---------------------------------------------------------------------------------------------
