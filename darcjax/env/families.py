@@ -9,9 +9,12 @@ bank mixing families fits one physics model: one mocap slot per shape and count 
 Seeds. Layout ``i`` of family ``f`` for purpose ``p`` comes from its own generator,
 ``numpy.random.SeedSequence(entropy, spawn_key=(p, f.key, i))``: for training ``p = TRAIN`` and ``entropy`` is
 ``env.layout_seed``; the ``heldout`` set uses ``p = HELDOUT`` and the fixed entropy :data:`HELDOUT_ENTROPY`.
-The purpose word is part of every seed, so no training seed (whatever ``env.layout_seed``) is a held-out
-seed: the two streams never share a generator state, and the held-out layouts cannot be drawn for training.
-A layout depends on its index only, so a smaller bank is a prefix of a larger one.
+The purpose word is part of every seed, so no training seed (whatever ``env.layout_seed``) equals a
+held-out seed, and a training config cannot reach the held-out purpose: only the ``heldout`` arena uses it,
+and a training config refuses that arena. (SeedSequence hashes its input into the generator state, so two
+different seeds meeting in one state is excluded by odds of order 2^-128 (its 128-bit pool), not by arithmetic;
+``tests/test_heldout.py`` checks the states and the layouts of the first thousand of each against the
+training ones.) A layout depends on its index only, so a smaller bank is a prefix of a larger one.
 
 Held-out benchmark (:data:`HELDOUT_SUITE`): ``corridor_3m_test``, ``corridor_2m_test``, ``heldout``
 (:data:`HELDOUT_MIX` of the procedural families from the held-out seeds) and ``maze``. Config validation
