@@ -1,7 +1,8 @@
 """``python -m darcjax.evaluate``: the paper's protocol (random tasks, greedy acting rule, no noise) on any arena.
 
-    python -m darcjax.evaluate --run runs/NAME [--arena NAME] [--episodes 1000] [--json PATH]
-                               [--checkpoint best|last|STEP] [--plot PATH] [--perturb NAME=VALUE ...]
+    python -m darcjax.evaluate --run runs/NAME [--arena NAME | --suite heldout] [--episodes 1000]
+                               [--json PATH] [--checkpoint best|last|STEP] [--plot PATH]
+                               [--perturb NAME=VALUE ...]
 
 Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
 collision_rate, timeout_rate, mean_path_length_m, spl, episodes, checkpoint (what was loaded: a run
@@ -13,6 +14,11 @@ The evaluation env has no range noise, obstacle jitter or randomisation, whateve
 ``lidar_noise=0.03`` (m), ``beam_dropout=0.1``, ``latency=1`` (steps), ``wheel_speed_scale=0.8`` or
 ``[0.7, 1.0]``, ``acceleration_scale=0.5``, ``robot=burger`` (another robot's profile: its speeds, wheel
 track and hull).
+
+``--suite heldout`` evaluates on every held-out set (``corridor_3m_test``, ``corridor_2m_test``, ``heldout``,
+``maze``; :data:`darcjax.env.families.HELDOUT_SUITE`), ``--episodes`` episodes each (on ``heldout`` one on each
+of its layouts, in order), and prints one table, one row per set pooled over the seeds; the JSON holds each
+set's figures under ``sets`` (with its ``per_seed`` figures).
 """
 
 from __future__ import annotations
@@ -29,7 +35,11 @@ import yaml
 from darcjax import cli, compile_cache
 from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import ARENAS, Config, ConfigError
+from darcjax.env.families import HELDOUT_SUITE
 from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
+
+SUITES = {"heldout": tuple(HELDOUT_SUITE)}
+"""Named groups of arenas ``--suite`` evaluates on."""
 
 
 def load_checkpoint(
@@ -132,21 +142,32 @@ def _evaluate(
     """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts).
     ``progress``: a bar on stderr over the rounds of ``train.eval_envs`` episodes, when there are several.
     ConfigError (before any episode runs) when the episodes' outcomes cannot fit in memory."""
+    loaded = load_checkpoint(run_dir, which, log)
+    return _evaluate_loaded(loaded, arena, episodes, which, perturb, progress)
+
+
+def _evaluate_loaded(
+    loaded: tuple[Config, int, Any, int, str],
+    arena: str | None,
+    episodes: int,
+    which: str,
+    perturb: Mapping[str, Any] | None = None,
+    progress: bool = False,
+) -> tuple[dict, Outcomes, Config, Any]:
+    """Evaluate a checkpoint already loaded (:func:`load_checkpoint`'s tuple) on ``arena``, with ``perturb``
+    on the evaluation env; see :func:`_evaluate`."""
     from darcjax import memory
     from darcjax.train import evaluate_agent
-    from darcjax.trainer import make_trainer
+    from darcjax.trainer import make_evaluator
 
-    cfg, seeds, agent_state, step, source = load_checkpoint(run_dir, which, log)
+    cfg, seeds, agent_state, step, source = loaded
     arena = arena or cfg.train.eval_arena or cfg.env.arena
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
-    # Evaluation never touches the pools: build them as small as the config allows (no mix, which would
-    # need an excellent pool of a batch's share).
-    small = cfg.replace(pools={"ordinary_capacity": 1, "excellent_capacity": 1, "mix_ratio": 0.0})
-    tr = make_trainer(small, eval_perturb=perturb)
-    fn = jax.jit(jax.vmap(tr.evaluate))
+    ev = make_evaluator(cfg, perturb)
+    fn = jax.jit(jax.vmap(ev.evaluate, in_axes=(0, 0, None)))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
-    need = memory.evaluation_need(tr.eval_env, fn, agent_state, keys, envs, episodes)
+    need = memory.evaluation_need(ev.eval_env, fn, agent_state, keys, envs, episodes)
     memory.check(need, "lower --episodes (or evaluate in several commands)")
     rounds = -(-episodes // envs)
     bar = None
@@ -155,14 +176,14 @@ def _evaluate(
 
         bar = tqdm(total=rounds * envs, unit="episode", unit_scale=True, dynamic_ncols=True, leave=False)
 
-    def fn_with_progress(agent: Any, round_keys: jax.Array) -> Any:
-        out = fn(agent, round_keys)
+    def fn_with_progress(agent: Any, round_keys: jax.Array, first: Any) -> Any:
+        out = fn(agent, round_keys, first)
         if bar is not None:
             bar.update(envs)
         return out
 
     try:
-        out = evaluate_agent(tr, fn_with_progress, agent_state, keys, episodes)
+        out = evaluate_agent(ev, fn_with_progress, agent_state, keys, episodes)
     finally:
         if bar is not None:
             bar.close()
@@ -175,7 +196,37 @@ def _evaluate(
         perturb=dict(perturb or {}),
         per_seed=summarize_per_seed(out),
     )
-    return summary, out, cfg, tr.eval_env
+    return summary, out, cfg, ev.eval_env
+
+
+def evaluate_suite(
+    run_dir: str | Path,
+    suite: str = "heldout",
+    episodes: int = 1000,
+    which: str = "best",
+    log: Callable[[str], None] = print,
+    perturb: Mapping[str, Any] | None = None,
+    progress: bool = False,
+) -> dict:
+    """A run's agent on every arena of ``suite`` (:data:`SUITES`), ``episodes`` episodes each, every set's
+    evaluation env with ``perturb`` on top: ``{"suite", "perturb",
+    "env_steps", "checkpoint", "checkpoint_requested", "episodes", "sets": {arena: summary}}`` with each
+    set's :func:`darcjax.evaluation.summarize` figures and ``per_seed``."""
+    loaded = load_checkpoint(run_dir, which, log)
+    sets = {}
+    for arena in SUITES[suite]:
+        summary, _, _, _ = _evaluate_loaded(loaded, arena, episodes, which, perturb, progress)
+        sets[arena] = summary
+    _, _, _, step, source = loaded
+    return {
+        "suite": suite,
+        "env_steps": step,
+        "checkpoint": source,
+        "checkpoint_requested": which,
+        "episodes": episodes,
+        "perturb": dict(perturb or {}),
+        "sets": sets,
+    }
 
 
 def format_table(summary: dict) -> str:
@@ -201,12 +252,27 @@ def parse_perturb(items: list[str]) -> dict[str, Any]:
     return out
 
 
+SUITE_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "spl", "mean_path_length_m", "episodes")
+
+
+def format_suite_table(result: dict) -> str:
+    """One row per set of :func:`evaluate_suite`'s result: success, collision and timeout rates, SPL, the
+    mean path length of successful episodes (m) and the episode count, pooled over seeds."""
+    width = max(len(a) for a in result["sets"])
+    lines = [f"{'set':<{width}} " + " ".join(f"{c:>18}" for c in SUITE_COLUMNS)]
+    for arena, s in result["sets"].items():
+        lines.append(f"{arena:<{width}} " + " ".join(f"{s[c]:>18.4g}" for c in SUITE_COLUMNS))
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     from darcjax.trainer import PERTURBATIONS
 
     p = cli.Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
-    p.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--arena", choices=ARENAS, help="arena to evaluate on (default: the run's eval arena)")
+    where.add_argument("--suite", choices=tuple(SUITES), help="evaluate on every arena of this suite")
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--checkpoint", default="best", help="best (default), last, or an env-step number")
     p.add_argument("--json", help="write the results here")
@@ -233,6 +299,24 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--json {why}")
     if a.plot and (why := cli.plot_file_problem(a.plot)) is not None:
         p.error(f"--plot {why}")
+    if a.suite:
+        if a.plot:
+            p.error("--plot draws one arena's episodes: use it with --arena, not --suite")
+        try:
+            result = evaluate_suite(
+                run_dir, a.suite, a.episodes, a.checkpoint, print, parse_perturb(a.perturb), progress=True
+            )
+        except (ConfigError, FileNotFoundError, ValueError) as e:
+            p.error(str(e))
+        perturbed = ", ".join(f"{k}={v}" for k, v in result["perturb"].items())
+        print(
+            f"suite {a.suite}: {a.episodes} episodes per set, checkpoint {result['checkpoint']} at "
+            f"{result['env_steps']} env steps" + (f", perturbed: {perturbed}" if perturbed else "")
+        )
+        print(format_suite_table(result))
+        if a.json:
+            cli.write_output(a.json, json.dumps(result, indent=1))
+        return 0
     try:
         perturb = parse_perturb(a.perturb)
         summary, out, _, eval_env = _evaluate(

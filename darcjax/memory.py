@@ -93,7 +93,8 @@ def _evaluation(
     reset = jax.vmap(jax.vmap(eval_env.reset))
     env_keys = jax.ShapeDtypeStruct((seeds, envs, *keys.shape[1:]), keys.dtype)
     states = tree_bytes(jax.eval_shape(reset, env_keys))
-    outcomes = tree_bytes(jax.eval_shape(evaluate_fn, agent, keys))
+    # The evaluation takes (agent, keys, first episode index); see darcjax.train.evaluate_agent.
+    outcomes = tree_bytes(jax.eval_shape(evaluate_fn, agent, keys, np.int32(0)))
     rounds = math.ceil(episodes / envs)
     device = {
         f"evaluation environments ({envs:,} per seed)": states,

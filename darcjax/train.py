@@ -93,7 +93,7 @@ def compiled(tr: Trainer) -> _Compiled:
         init=jax.jit(jax.vmap(tr.init)),
         warmup=jax.jit(jax.vmap(tr.warmup)),
         chunk=jax.jit(jax.vmap(tr.chunk, in_axes=(0, None))),
-        evaluate=jax.jit(jax.vmap(tr.evaluate)),
+        evaluate=jax.jit(jax.vmap(tr.evaluate, in_axes=(0, 0, None))),
         check=jax.jit(check),
     )
 
@@ -161,7 +161,7 @@ def compile_programs(fns: _Compiled, keys: jax.Array, seeds: int) -> Programs:
         "init": lambda: fns.init.lower(keys).compile(),
         "warmup": lambda: fns.warmup.lower(state).compile(),
         "chunk": chunk_and_check,
-        "evaluate": lambda: fns.evaluate.lower(state.agent, eval_keys).compile(),
+        "evaluate": lambda: fns.evaluate.lower(state.agent, eval_keys, np.int32(0)).compile(),
     }
     with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
         futures = {name: pool.submit(job) for name, job in jobs.items()}
@@ -182,12 +182,15 @@ def evaluate_agent(
 ) -> Outcomes:
     """Greedy outcomes of ``episodes`` episodes per seed, in rounds of ``train.eval_envs`` environments:
     per-episode fields (seeds, episodes); the traced trajectories and goals are the first round's.
-    ``agent_state`` and ``key`` have a leading seed axis."""
-    rounds = math.ceil(episodes / tr.config.train.eval_envs)
+    ``agent_state`` and ``key`` have a leading seed axis; ``evaluate_fn(agent_state, keys, first)`` (see
+    :func:`compiled`) gets each round's first episode index (round r: r * eval_envs), so on a procedural bank
+    the episodes run on its layouts in order."""
+    n_envs = tr.config.train.eval_envs
+    rounds = math.ceil(episodes / n_envs)
     outs = []
     for r in range(rounds):
         keys = jax.vmap(lambda k, r=r: jax.random.fold_in(k, r))(key)
-        outs.append(jax.device_get(evaluate_fn(agent_state, keys)))
+        outs.append(jax.device_get(evaluate_fn(agent_state, keys, np.int32(r * n_envs))))
     per_episode = (
         "success",
         "collision",
