@@ -160,7 +160,11 @@ def _run(
     evaluate_fn = None
     if evaluate:
         probe = jax.tree.map(lambda x: x[None], agent_state(darc, targets=False))
-        evaluate_fn = jax.jit(jax.vmap(tr.evaluate)).lower(probe, _eval_key(seed, 0, 1)).compile()
+        evaluate_fn = (
+            jax.jit(jax.vmap(tr.evaluate, in_axes=(0, 0, None)))
+            .lower(probe, _eval_key(seed, 0, 1), np.int32(0))
+            .compile()
+        )
     compile_s = time.perf_counter() - t_setup
 
     def env_step(state: Any, action: np.ndarray) -> tuple[Any, tuple]:
