@@ -265,6 +265,19 @@ def format_suite_table(result: dict) -> str:
     return "\n".join(lines)
 
 
+def _report(title: str, result: dict, table: str, json_path: str | None) -> None:
+    """Print ``title`` with the checkpoint evaluated and any perturbation, then ``table``; write ``result``
+    as JSON to ``json_path`` if given."""
+    perturbed = ", ".join(f"{k}={v}" for k, v in result["perturb"].items())
+    print(
+        f"{title}, checkpoint {result['checkpoint']} at {result['env_steps']} env steps"
+        + (f", perturbed: {perturbed}" if perturbed else "")
+    )
+    print(table)
+    if json_path:
+        cli.write_output(json_path, json.dumps(result, indent=1))
+
+
 def main(argv: list[str] | None = None) -> int:
     from darcjax.trainer import PERTURBATIONS
 
@@ -299,39 +312,26 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--json {why}")
     if a.plot and (why := cli.plot_file_problem(a.plot)) is not None:
         p.error(f"--plot {why}")
+    try:
+        perturb = parse_perturb(a.perturb)
+    except ValueError as e:
+        p.error(str(e))
     if a.suite:
         if a.plot:
             p.error("--plot draws one arena's episodes: use it with --arena, not --suite")
         try:
-            result = evaluate_suite(
-                run_dir, a.suite, a.episodes, a.checkpoint, print, parse_perturb(a.perturb), progress=True
-            )
+            result = evaluate_suite(run_dir, a.suite, a.episodes, a.checkpoint, print, perturb, progress=True)
         except (ConfigError, FileNotFoundError, ValueError) as e:
             p.error(str(e))
-        perturbed = ", ".join(f"{k}={v}" for k, v in result["perturb"].items())
-        print(
-            f"suite {a.suite}: {a.episodes} episodes per set, checkpoint {result['checkpoint']} at "
-            f"{result['env_steps']} env steps" + (f", perturbed: {perturbed}" if perturbed else "")
-        )
-        print(format_suite_table(result))
-        if a.json:
-            cli.write_output(a.json, json.dumps(result, indent=1))
+        _report(f"suite {a.suite}: {a.episodes} episodes per set", result, format_suite_table(result), a.json)
         return 0
     try:
-        perturb = parse_perturb(a.perturb)
         summary, out, _, eval_env = _evaluate(
             run_dir, a.arena, a.episodes, a.checkpoint, print, perturb, progress=True
         )
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
-    perturbed = ", ".join(f"{k}={v}" for k, v in summary["perturb"].items())
-    print(
-        f"{summary['arena']}: {summary['episodes']} episodes, checkpoint {summary['checkpoint']} at "
-        f"{summary['env_steps']} env steps" + (f", perturbed: {perturbed}" if perturbed else "")
-    )
-    print(format_table(summary))
-    if a.json:
-        cli.write_output(a.json, json.dumps(summary, indent=1))
+    _report(f"{summary['arena']}: {summary['episodes']} episodes", summary, format_table(summary), a.json)
     if a.plot:
         from darcjax.plotting import plot_trajectories
 
