@@ -368,16 +368,21 @@ def snapshot(st: NpState):
     }
 
 
-def run_both(algo, activation, updates):
+def perturbed_start(algo, activation):
+    """(config, agent, initial state) with the targets moved off the online networks (they start equal), so
+    that the soft update is visible and a target/online mix-up would show."""
     cfg = make_cfg(algo, activation)
     agent = make_agent(cfg, OBS, ACT)
     state = agent.init(jax.random.key(0))
-    # Targets start equal to the online networks; perturb them so that the soft update is visible and a
-    # target/online mix-up would show.
     state = state.replace(
         target_actors=jax.tree.map(lambda x: x * 0.9 + 0.05, state.target_actors),
         target_critics=jax.tree.map(lambda x: x * 1.1 - 0.05, state.target_critics),
     )
+    return cfg, agent, state
+
+
+def run_both(algo, activation, updates):
+    cfg, agent, state = perturbed_start(algo, activation)
     st = NpState(state, cfg)
     step = jax.jit(agent.update_with_noise)
     traces = []

@@ -19,9 +19,9 @@ from test_algo_reference import (
     RTOL,
     NpState,
     close,
-    make_cfg,
     np_batch,
     np_darc,
+    perturbed_start,
     random_batch,
 )
 
@@ -53,14 +53,7 @@ def torch_minibatches(darc: Darc, batch: Transition) -> tuple[dict, dict]:
 def test_torch_darc_update_matches_numpy(activation):
     """Two cross updates from the same start: targets y, losses, and every network (online and target) after
     each update equal the NumPy float64 computation of test_algo_reference."""
-    cfg = make_cfg("darc", activation)
-    agent = make_agent(cfg, OBS, ACT)
-    state = agent.init(jax.random.key(0))
-    # Perturbed targets (as test_algo_reference does): a target/online mix-up or a missing soft update shows.
-    state = state.replace(
-        target_actors=jax.tree.map(lambda x: x * 0.9 + 0.05, state.target_actors),
-        target_critics=jax.tree.map(lambda x: x * 1.1 - 0.05, state.target_critics),
-    )
+    cfg, agent, state = perturbed_start("darc", activation)
     st = NpState(state, cfg)
     darc = Darc(cfg, OBS, ACT)
     bridge.load_agent_state(darc, state)
