@@ -131,8 +131,9 @@ class Programs:
 
 
 def compile_programs(fns: _Compiled, keys: jax.Array, seeds: int) -> Programs:
-    """Compile init, warm-up, one chunk (with its finiteness check) and the evaluation at once, each in its own thread (XLA compiles
-    with the GIL released), from abstract shapes: the compile wall is the slowest program's, not the sum.
+    """Compile init, warm-up, one chunk (with its finiteness check) and the evaluation at once, each in its
+    own thread (XLA compiles with the GIL released), from abstract shapes: the compile wall is the slowest
+    program's, not the sum.
     With the persistent compilation cache on (:mod:`darcjax.compile_cache`) a repeated run reads them back.
     The state's leading seed axis carries :func:`shard_seeds`' sharding, so the executables take it as is."""
     t0 = time.perf_counter()
