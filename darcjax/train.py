@@ -286,6 +286,7 @@ def run(
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
+    eval_before = 0.0  # seconds of greedy evaluation inside wall_before
     # Evaluation and checkpoint schedules, in trained env steps; kept in the checkpoints so that a resumed
     # run evaluates and saves at the steps the uninterrupted run would have.
     last_eval = last_ckpt = 0
@@ -321,6 +322,7 @@ def run(
         elif had_best:  # it failed its check and is gone: the next evaluation saves a best again
             best_success = -1.0
         wall_before = meta["wall_s"]
+        eval_before = meta.get("eval_wall_s", 0.0)
         last_eval = meta.get("last_eval", chunk_index * tr.steps_per_chunk)
         last_ckpt = meta.get("last_ckpt", chunk_index * tr.steps_per_chunk)
         runlog = RunLog(run_dir, purge_step=int(meta["env_steps"]) + 1)
@@ -352,6 +354,8 @@ def run(
     done_this_call = 0
     # Training wall time up to the last committed chunk (what a checkpoint keeps).
     committed_wall = wall_before
+    eval_spent = 0.0  # evaluation seconds since train_start
+    committed_eval = eval_before
 
     def save(step_no: int) -> None:
         meta = {
@@ -359,6 +363,7 @@ def run(
             "chunk": chunk_index,
             "best_success": best_success,
             "wall_s": committed_wall,
+            "eval_wall_s": committed_eval,
             "pools_included": with_pools,
             "seeds": seeds,
             "last_eval": last_eval,
@@ -367,10 +372,12 @@ def run(
         ckpt.save(step_no, _checkpoint_tree(state, with_pools), meta)
 
     def evaluate_now(agent_state: Any, step_no: int) -> dict:
-        nonlocal best_success
+        nonlocal best_success, eval_spent
+        t_eval = time.perf_counter()
         out = evaluate_agent(
             tr, evaluate_fn, agent_state, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
         )
+        eval_spent += time.perf_counter() - t_eval
         summary = summarize(out)
         summary["per_seed"] = summarize_per_seed(out)
         if summary["success_rate"] > best_success:
@@ -416,6 +423,8 @@ def run(
             )
             for i, r in enumerate(rows):
                 r.update(env_steps=steps_now, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
+                # Evaluation seconds inside wall_s (this chunk's evaluation, just below, comes after both).
+                r["eval_wall_s"] = round(eval_before + eval_spent, 3)
             summary = None
             if chunk_index + 1 == total_chunks or (tc.eval_every and trained - last_eval >= tc.eval_every):
                 summary = evaluate_now(new_state.agent, steps_now)
@@ -433,13 +442,14 @@ def run(
                 and chunk_index + 1 < total_chunks
             )
             # Commit the chunk in one assignment (CPython runs no signal handler inside it).
-            state, chunk_index, env_steps, last_eval, last_ckpt, committed_wall = (
+            state, chunk_index, env_steps, last_eval, last_ckpt, committed_wall, committed_eval = (
                 new_state,
                 chunk_index + 1,
                 steps_now,
                 trained if summary is not None else last_eval,
                 trained if ckpt_due else last_ckpt,
                 wall_before + time.perf_counter() - train_start,
+                eval_before + eval_spent,
             )
             del new_state
             if summary is not None:

@@ -21,7 +21,7 @@ from darcjax.runlog import MetricsError, RunLog, read_metrics
 
 ROOT = Path(__file__).parent.parent
 QUICK = str(ROOT / "configs" / "quick.yaml")
-DETERMINISTIC = ("wall_s", "env_steps_per_s")
+DETERMINISTIC = ("wall_s", "eval_wall_s", "env_steps_per_s")
 
 
 def tiny(*extra):

@@ -20,7 +20,7 @@ from darcjax.runlog import read_metrics
 from darcjax.train import run
 
 ROOT = Path(__file__).parent.parent
-DETERMINISTIC = ("wall_s", "env_steps_per_s")
+DETERMINISTIC = ("wall_s", "eval_wall_s", "env_steps_per_s")
 
 
 def tiny(*extra):
