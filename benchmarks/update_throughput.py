@@ -45,10 +45,16 @@ def random_transitions(key: jax.Array, shape: tuple[int, ...]) -> Transition:
 
 
 def prepare(
-    algo: str, batch_size: int, seeds: int, updates: int, repeats: int, pool_capacity: int
+    algo: str,
+    batch_size: int,
+    seeds: int,
+    updates: int,
+    repeats: int,
+    pool_capacity: int,
+    compute_dtype: str = "float32",
 ) -> Callable[[], dict]:
     """Build and compile one cell; returns the function that times it and gives its JSON row."""
-    cfg = AgentConfig(algo=algo, batch_size=batch_size)
+    cfg = AgentConfig(algo=algo, batch_size=batch_size, compute_dtype=compute_dtype)
     agent = make_agent(cfg, OBS, ACT)
     key = jax.random.key(0)
     states = jax.vmap(agent.init)(jax.random.split(key, seeds))
@@ -85,7 +91,7 @@ def prepare(
     t0 = time.perf_counter()
     compiled = run.lower(states, data, keys).compile()
     compile_s = time.perf_counter() - t0
-    meta = {"algo": algo, "batch_size": batch_size, "seeds": seeds}
+    meta = {"algo": algo, "batch_size": batch_size, "seeds": seeds, "compute_dtype": compute_dtype}
     return lambda: (
         measure(compiled, (states, data, keys), meta, agent.minibatches, updates, repeats)
         | {
@@ -137,14 +143,22 @@ def main() -> None:
     parser.add_argument(
         "--pool-capacity", type=int, default=100_000, help="ordinary rows per seed (--with-pools)"
     )
+    parser.add_argument(
+        "--compute-dtypes",
+        nargs="+",
+        default=["float32"],
+        choices=["float32", "bfloat16"],
+        help="agent.compute_dtype values (what the layers compute in)",
+    )
     add_workers_option(parser)
     args = parser.parse_args()
     pool_capacity = args.pool_capacity if args.with_pools else 0
     cells = [
-        (algo, batch_size, seeds, args.updates, args.repeats, pool_capacity)
+        (algo, batch_size, seeds, args.updates, args.repeats, pool_capacity, dtype)
         for algo in args.algos
         for batch_size in args.batch_sizes
         for seeds in args.seeds
+        for dtype in args.compute_dtypes
     ]
     for row in timed_rows([lambda c=c: prepare(*c) for c in cells], args.compile_workers):
         print(json.dumps(row), flush=True)

@@ -362,6 +362,9 @@ class AgentConfig(_Section):
     policy_delay: PositiveInt = 2
     """TD3 only: critic updates per actor update."""
     batch_size: PositiveInt = 256
+    compute_dtype: Literal["float32", "bfloat16"] = "float32"
+    """What the networks' layers compute in (parameters, optimiser state, losses and targets stay float32):
+    ``bfloat16`` runs the matrix products on a GPU's bf16 tensor cores."""
 
     @field_validator("actor_hidden", "critic_hidden")
     @classmethod

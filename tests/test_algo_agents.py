@@ -208,3 +208,30 @@ def test_td3_policy_delay_holds_actor_and_targets():
     assert [c[0] for c in changed] == [False, False, True, False, False, True]
     assert [c[1] for c in changed] == [False, False, True, False, False, True]
     assert all(c[2] for c in changed)  # critics every update
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_bfloat16_compute_follows_float32_and_keeps_float32_state(algo):
+    """agent.compute_dtype bfloat16: the same parameters (float32) give the float32 networks' outputs to
+    bf16 rounding (8 mantissa bits: a few 1e-2 relative), outputs, losses and the updated state stay float32."""
+    f32, b16 = agent_for(algo), agent_for(algo, compute_dtype="bfloat16")
+    state = f32.init(jax.random.key(0))
+    assert jax.tree.structure(state) == jax.tree.structure(b16.init(jax.random.key(0)))
+    obs = jax.random.normal(jax.random.key(1), (64, OBS))
+    a32, a16 = f32.act(state, obs, jax.random.key(2)), b16.act(state, obs, jax.random.key(2))
+    assert a16.dtype == jnp.float32
+    # Where the two actors' critics score the proposals nearly alike, bf16 may pick the other actor: compare
+    # each network on its own.
+    nets32, nets16 = f32.networks, b16.networks
+    for p in state.actors:
+        x, y = nets32.pi(p, obs), nets16.pi(p, obs)
+        assert y.dtype == jnp.float32
+        np.testing.assert_allclose(y, x, atol=3e-2)
+        assert not np.array_equal(np.asarray(x), np.asarray(y))  # it did compute in bf16
+    for p in state.critics:
+        x, y = nets32.q(p, obs, a32), nets16.q(p, obs, a32)
+        assert y.dtype == jnp.float32
+        np.testing.assert_allclose(y, x, atol=3e-2 * (1 + float(jnp.max(jnp.abs(x)))))
+    new, metrics = jax.jit(b16.update)(state, batch_for(b16, jax.random.key(3)), jax.random.key(4))
+    assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(new.actors + new.critics))
+    assert all(bool(jnp.isfinite(v)) for v in metrics.values())

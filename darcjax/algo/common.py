@@ -76,8 +76,8 @@ class Networks:
     @classmethod
     def build(cls, cfg: AgentConfig, obs_size: int, action_size: int) -> Networks:
         return cls(
-            actor=Actor(tuple(cfg.actor_hidden), action_size, cfg.activation),
-            critic=Critic(tuple(cfg.critic_hidden), cfg.activation),
+            actor=Actor(tuple(cfg.actor_hidden), action_size, cfg.activation, cfg.compute_dtype),
+            critic=Critic(tuple(cfg.critic_hidden), cfg.activation, cfg.compute_dtype),
             obs_size=obs_size,
             action_size=action_size,
         )
