@@ -151,8 +151,8 @@ class EnvConfig(_Section):
     beam_dropout: Fraction = 0.0
     """Probability that a beam returns nothing, drawn for each beam independently at each step and at each
     episode's first observation (after the noise). A dropped beam reads ``lidar_max_range`` (normalised 1):
-    what the deploy runtime (``darcjax.deploy.scan_to_observation``) makes of a ROS ``inf`` or ``nan``, the
-    LDS-01's no return on dark or glancing surfaces. Collisions do not see it (the ``beams`` rule takes the
+    what the deploy runtime (``darcjax.deploy.scan_to_observation``) makes of a ROS ``inf`` or ``nan`` and of
+    the exact 0 the LDS-01 driver publishes for no return on dark or glancing surfaces. Collisions do not see it (the ``beams`` rule takes the
     readings before the drop). 0 (default): off. The evaluation env sets it to 0 unless ``--perturb``."""
     wheel_speed_scale: tuple[Positive, Positive] = (1.0, 1.0)
     """(low, high): each episode multiplies the robot's maximum wheel speed, so the wheel envelope

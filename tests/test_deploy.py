@@ -151,6 +151,7 @@ def test_inf_nan_and_out_of_range_readings(env, render):
         5: (0.115, 0.12),  # valid for this sensor (range_min 0.1) but below the simulator's clip
         6: (3.7, 3.5),  # valid for this sensor (range_max 4.0) but beyond the simulator's range
         7: (1.234, 1.234),
+        8: (0.0, 3.5),  # the LDS-01 driver's "no return": read as the simulator's dropped beam
     }
     for beam, (reading, _) in cases.items():
         raw[beam_ray[beam]] = reading
@@ -162,6 +163,12 @@ def test_inf_nan_and_out_of_range_readings(env, render):
     want = _env_obs(env, env.scan(_data_at(env, pose), jnp.asarray(pose, jnp.float32)), pose)
     np.testing.assert_allclose(obs[rest], want[rest], atol=2e-6)
     assert np.all((obs[:24] >= 0.12 / 3.5 - 1e-7) & (obs[:24] <= 1.0))
+    # A driver whose 0 means "too close": the lower clip, like -inf.
+    too_close = scan_to_observation(
+        raw, -np.pi, 2 * np.pi / n, 0.1, 4.0, _robot_goal(pose), *COMMAND, zero_is_no_return=False
+    )
+    assert too_close[8] == pytest.approx(0.12 / 3.5, abs=1e-7)
+    np.testing.assert_array_equal(np.delete(too_close, 8), np.delete(obs, 8))
 
 
 def test_goal_features_match_the_env(env):

@@ -6,6 +6,10 @@ nothing reads max_range. Here each beam takes the scan ray nearest in angle (ang
 
 - ``+inf`` (ROS REP 117: no return) and finite readings above the scan's ``range_max`` -> max_range;
 - ``nan`` (an invalid reading) -> max_range, treated as no return; the simulator never produces it;
+- exactly ``0.0`` -> max_range: the TurtleBot3's LDS-01 driver publishes 0 for a ray with no return (dark
+  or glancing surfaces), the case ``env.beam_dropout`` trains for, which reads max_range too; an object
+  that close (inside the robot's footprint) cannot be measured anyway. ``zero_is_no_return=False`` reads 0
+  as too close instead, for a driver that means that;
 - ``-inf`` (REP 117: too close to measure) and readings below the scan's ``range_min`` -> min_range, the
   simulator's lower clip (0.12 m);
 - anything else is clipped to [min_range, max_range] like the simulator's readings.
@@ -84,6 +88,7 @@ def beam_ranges(
     range_min: float,
     range_max: float,
     layout: ObservationSpec = DEFAULT_OBSERVATION,
+    zero_is_no_return: bool = True,
 ) -> np.ndarray:
     """(B,) float32 m: the scan resampled to the policy's beams and cleaned as the module doc says.
     ValueError for malformed fields (see the module doc)."""
@@ -100,6 +105,8 @@ def beam_ranges(
     with np.errstate(invalid="ignore"):
         too_close = (picked < range_min) | (picked == -np.inf)
         no_return = np.isnan(picked) | (picked > range_max)  # +inf is > range_max
+        if zero_is_no_return:
+            no_return |= picked == 0.0
     out = np.where(no_return, layout.max_range, np.where(too_close, layout.min_range, picked))
     return np.clip(out, layout.min_range, layout.max_range).astype(np.float32)
 
@@ -127,6 +134,7 @@ def scan_to_observation(
     v: float,
     w: float,
     layout: ObservationSpec = DEFAULT_OBSERVATION,
+    zero_is_no_return: bool = True,
 ) -> np.ndarray:
     """The (beams + 4,) float32 observation of the simulator from a LaserScan's fields.
 
@@ -134,9 +142,10 @@ def scan_to_observation(
     angle_min + k * angle_increment from the heading, counter-clockwise); range_min, range_max m of the
     sensor; goal_xy_robot (2,) m, the goal in the robot frame; v m/s, w rad/s the current command (the
     simulator observes the command it applied last step). ``layout``: the export's observation spec
-    (``policy.spec.observation``; default: the standard 24-beam layout).
+    (``policy.spec.observation``; default: the standard 24-beam layout). ``zero_is_no_return``: a reading of
+    exactly 0 is the LDS-01's "no return" (default) rather than "too close" (see the module doc).
     """
-    beams = beam_ranges(ranges, angle_min, angle_increment, range_min, range_max, layout)
+    beams = beam_ranges(ranges, angle_min, angle_increment, range_min, range_max, layout, zero_is_no_return)
     dist, heading = goal_features(goal_xy_robot)
     extra = np.array([dist, heading, _finite("v", v), _finite("w", w)], np.float32)
     return np.concatenate([beams / np.float32(layout.range_scale), extra]).astype(np.float32)

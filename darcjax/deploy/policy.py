@@ -51,6 +51,7 @@ class _Acting:
         goal_xy_robot: ArrayLike,
         v: float,
         w: float,
+        zero_is_no_return: bool = True,
     ) -> np.ndarray:
         """:func:`darcjax.deploy.scan_to_observation` with this export's observation layout."""
         return scan_to_observation(
@@ -63,6 +64,7 @@ class _Acting:
             v,
             w,
             self.spec.observation,
+            zero_is_no_return,
         )
 
     def _check_obs(self, obs: np.ndarray) -> np.ndarray:
