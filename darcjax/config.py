@@ -423,6 +423,13 @@ class TrainConfig(_Section):
     keep_checkpoints: PositiveInt = 3
     checkpoint_pools_max_mb: NonNegative = 2048.0
     """Pools bigger than this are left out of checkpoints and refilled on resume."""
+    data_parallel: PositiveInt = 1
+    """D: local devices one seed trains on (1: one device, today's program). With D > 1 each device steps
+    ``env.num_envs / D`` environments, holds a 1/D shard of both pools (``pools.*_capacity / D`` rows),
+    samples ``agent.batch_size / D`` rows from it, and the gradients are averaged over the devices before
+    every optimiser step, so the parameters stay replicated; the excellent-pool threshold is the one of all
+    shards together. Every one of those four sizes must divide by D; several seeds are then vmapped on each
+    device instead of spread over the devices (see docs/design.md, "Data-parallel training")."""
 
 
 class PlannerConfig(_Section):
@@ -516,6 +523,22 @@ class Config(_Section):
                 f"pools.excellent_capacity ({pc.excellent_capacity}) is below the excellent rows of one batch "
                 f"(agent.batch_size {batch} x pools.mix_ratio {pc.mix_ratio} = {need}), so batches would never "
                 "draw from it; raise pools.excellent_capacity or set pools.mix_ratio 0"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _data_parallel_divides(self) -> Config:
+        d = self.train.data_parallel
+        sizes = {
+            "env.num_envs": self.env.num_envs,
+            "agent.batch_size": self.agent.batch_size,
+            "pools.ordinary_capacity": self.pools.ordinary_capacity,
+            "pools.excellent_capacity": self.pools.excellent_capacity,
+        }
+        bad = [f"{name} {v}" for name, v in sizes.items() if v % d]
+        if bad:
+            raise ValueError(
+                f"train.data_parallel {d} must divide {', '.join(bad)} (each device takes an equal share)"
             )
         return self
 

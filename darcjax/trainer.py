@@ -15,6 +15,14 @@ whole run (the PureJaxRL shape), used by tests and notebooks. ``python -m darcja
 pieces chunk by chunk so the host can log, evaluate and checkpoint between chunks.
 
 Several seeds: ``jax.vmap`` over ``init``, ``warmup``, ``chunk`` (in_axes ``(0, None)``) and ``evaluate``.
+
+Data-parallel (``train.data_parallel`` = D > 1, see :mod:`darcjax.parallel`): ``warmup`` and ``chunk`` run
+their per-device program under ``jax.shard_map`` over D local devices: each device steps num_envs / D
+environments, stores into its shard of the pools, samples batch_size / D rows of every minibatch from it,
+and the agent's gradient steps average over the devices; the re-partition threshold is the global one. The
+chunk's statistics are summed or averaged over the devices, so they read as a one-device run's. ``init``
+returns the whole state (the environments start as a one-device run's do); ``Trainer.specs`` says which
+leaves are sharded.
 """
 
 from __future__ import annotations
@@ -30,6 +38,7 @@ import numpy as np
 from flax import struct
 
 from darcjax import env as envlib
+from darcjax import parallel
 from darcjax.algo import Transition, make_agent, pools
 from darcjax.config import Config, ConfigError, EnvConfig
 from darcjax.env.families import HELDOUT_SUITE
@@ -42,9 +51,11 @@ class TrainState:
 
     agent: Any
     pools: Any
+    """PoolState; data-parallel: every leaf with a leading shard axis D (each shard capacity / D rows)."""
     env: Any
     """EnvState with a leading (num_envs,) axis."""
     key: jax.Array
+    """PRNG key (2,); data-parallel: one per device, (D, 2)."""
     env_steps: jax.Array
     """int32, environment steps taken so far over all environments (warm-up included)."""
 
@@ -86,6 +97,11 @@ class Trainer:
     evaluate: Callable[[Any, jax.Array], Outcomes]
     warmup_iterations: int
     steps_per_chunk: int
+    mesh: Any = None
+    """Data-parallel: the ``jax.sharding.Mesh`` of ``train.data_parallel`` devices; None on one device."""
+    specs: Any = None
+    """Data-parallel: a :class:`TrainState` of ``PartitionSpec`` (replicated agent and counter; sharded
+    environments, pools and keys), a prefix of the state's pytree; None on one device."""
 
 
 PERTURBATIONS: dict[str, str] = {
@@ -145,26 +161,63 @@ def make_trainer(
 ) -> Trainer:
     """Build the pure pieces of a run from ``config`` (see the module docstring). The evaluation env is the
     training env without noise, jitter or randomisation, plus ``eval_perturb`` (see
-    :func:`evaluation_env_fields`)."""
+    :func:`evaluation_env_fields`). With ``train.data_parallel`` D > 1 the host must have D local devices
+    (:class:`ConfigError` otherwise) and D must divide the number of demonstrations."""
     ec, tc, pc = config.env, config.train, config.pools
+    shards = tc.data_parallel
+    mesh = parallel.data_mesh(shards) if shards > 1 else None
+    axis = parallel.DATA_AXIS if shards > 1 else None
     env = envlib.make(ec.arena, ec, config.reward)
     ev = make_evaluator(config, eval_perturb)
     eval_env = ev.eval_env
-    agent = make_agent(config.agent, env.observation_size, env.action_size)
+    agent = make_agent(config.agent, env.observation_size, env.action_size, axis)
     pools.check_memory(pc, env.observation_size, env.action_size)
     n_envs = ec.num_envs
     warmup_iterations = math.ceil(tc.warmup_transitions / n_envs)
-    batch = config.agent.batch_size
+    # What one device steps and samples (all of it on one device).
+    n_local = n_envs // shards
+    batch = config.agent.batch_size // shards
+    shard_pools = pc.model_copy(
+        update={
+            "ordinary_capacity": pc.ordinary_capacity // shards,
+            "excellent_capacity": pc.excellent_capacity // shards,
+        }
+    )
     step_batch = jax.vmap(env.step)
+
+    def repartition(p: Any) -> Any:
+        if axis is None:
+            return pools.repartition(p)
+        p = pools.repartition(p, axis)
+        # The global threshold is the same on every device; typed as the shard's own (as the pools that
+        # hold it) so that both branches of the every-K cond agree under shard_map.
+        return p.replace(threshold=jax.lax.pcast(p.threshold, axis, to="varying"))
+
+    def psum(x: Any) -> Any:
+        return x if axis is None else jax.lax.psum(x, axis)
+
+    def pmean(x: Any) -> Any:
+        return x if axis is None else jax.lax.pmean(x, axis)
+
+    def init_pools() -> Any:
+        obs, act = env.observation_size, env.action_size
+        if shards == 1:
+            return pools.init(pc, obs, act, demonstrations)
+        parts = (
+            [None] * shards
+            if demonstrations is None
+            else parallel.split_rows(demonstrations, shards, "demonstrations")
+        )
+        return parallel.stack([pools.init(shard_pools, obs, act, d) for d in parts])
 
     def init(key: jax.Array) -> TrainState:
         k_agent, k_env, k_run = jax.random.split(key, 3)
         return TrainState(
             agent=agent.init(k_agent),
-            pools=pools.init(pc, env.observation_size, env.action_size, demonstrations),
+            pools=init_pools(),
             # On a procedural bank (the mix) every environment starts on its own layout.
             env=env.reset_batch(k_env, n_envs),
-            key=k_run,
+            key=k_run if shards == 1 else jax.random.split(k_run, shards),
             env_steps=jnp.int32(0),
         )
 
@@ -179,22 +232,30 @@ def make_trainer(
             truncated=nxt.truncated,
         )
         p = pools.insert(state.pools, transitions)
+        # Every device counts the steps of all of them.
         return state.replace(env=nxt, pools=p, env_steps=state.env_steps + n_envs), nxt
 
     def warmup(state: TrainState) -> TrainState:
         def body(s: TrainState, _: Any) -> tuple[TrainState, None]:
             key, k = jax.random.split(s.key)
-            action = jax.random.uniform(k, (n_envs, env.action_size), minval=-1.0, maxval=1.0)
+            action = jax.random.uniform(k, (n_local, env.action_size), minval=-1.0, maxval=1.0)
             s, _ = env_step(s.replace(key=key), action)
             return s, None
 
         state, _ = jax.lax.scan(body, state, None, length=warmup_iterations)
-        return state.replace(pools=pools.repartition(state.pools))
+        return state.replace(pools=repartition(state.pools))
 
     def learn(state: TrainState, key: jax.Array) -> tuple[Any, dict]:
+        # This device's share of each minibatch's excellent rows (None: round(B * M) of the whole batch).
+        share = (
+            None
+            if axis is None
+            else parallel.excellent_share(config.agent.batch_size, pc.mix_ratio, shards, axis)
+        )
+
         def one(agent_state: Any, k: jax.Array) -> tuple[Any, dict]:
             k_sample, k_update = jax.random.split(k)
-            mb = pools.sample_minibatches(state.pools, k_sample, agent.minibatches, batch)
+            mb = pools.sample_minibatches(state.pools, k_sample, agent.minibatches, batch, share)
             return agent.update(agent_state, mb, k_update)
 
         agent_state, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, tc.updates_per_iteration))
@@ -204,7 +265,7 @@ def make_trainer(
         key, k_act, k_learn = jax.random.split(state.key, 3)
         action = agent.act(state.agent, state.env.obs, k_act, True)  # act
         state, nxt = env_step(state.replace(key=key), action)  # step, store
-        p = jax.lax.cond(it % pc.repartition_every == 0, pools.repartition, lambda q: q, state.pools)  # mix
+        p = jax.lax.cond(it % pc.repartition_every == 0, repartition, lambda q: q, state.pools)  # mix
         state = state.replace(pools=p)
         if tc.updates_per_iteration > 0:  # learn
             agent_state, metrics = learn(state, k_learn)
@@ -229,15 +290,34 @@ def make_trainer(
         }
         return state, out
 
+    sums = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
+    # Means over each device's equal share of the environments; the learner's metrics are the agent's,
+    # already averaged over the devices.
+    env_means = ("reward_mean", "reward_terms", "action_saturation")
+
     def chunk(state: TrainState, start_iteration: Any) -> tuple[TrainState, ChunkStats]:
         its = start_iteration + jnp.arange(tc.chunk_iterations)
         state, per_it = jax.lax.scan(iteration, state, its)
-        sums = ("episodes", "successes", "collisions", "timeouts", "return_sum", "length_sum")
         stats = {k: (v.sum() if k in sums else jax.tree.map(jnp.mean, v)) for k, v in per_it.items()}
+        if axis is not None:
+            stats.update({k: psum(stats[k]) for k in sums})
+            stats.update({k: pmean(stats[k]) for k in env_means})
         p = state.pools
-        stats["excellent_fraction"] = p.excellent.size / jnp.maximum(p.ordinary.size, 1)
-        stats["threshold"] = p.threshold
+        stats["excellent_fraction"] = psum(p.excellent.size) / jnp.maximum(psum(p.ordinary.size), 1)
+        # The same global threshold on every device (pmax only says so to shard_map).
+        stats["threshold"] = p.threshold if axis is None else jax.lax.pmax(p.threshold, axis)
         return state, ChunkStats(**stats)
+
+    specs = None
+    if shards > 1:
+        specs = TrainState(
+            agent=parallel.REPLICATED,
+            pools=parallel.SHARDED,
+            env=parallel.SHARDED,
+            key=parallel.SHARDED,
+            env_steps=parallel.REPLICATED,
+        )
+        warmup, chunk = _data_parallel(warmup, chunk, mesh, specs)
 
     return Trainer(
         config=config,
@@ -250,7 +330,44 @@ def make_trainer(
         evaluate=ev.evaluate,
         warmup_iterations=warmup_iterations,
         steps_per_chunk=tc.chunk_iterations * n_envs,
+        mesh=mesh,
+        specs=specs,
     )
+
+
+def _data_parallel(
+    warmup: Callable[[TrainState], TrainState],
+    chunk: Callable[[TrainState, Any], tuple[TrainState, ChunkStats]],
+    mesh: Any,
+    specs: TrainState,
+) -> tuple[Callable, Callable]:
+    """The per-device ``warmup`` and ``chunk`` as functions of the whole state, under ``shard_map``."""
+
+    def to_local(s: TrainState) -> TrainState:
+        return s.replace(pools=parallel.local(s.pools), key=parallel.local(s.key))
+
+    def to_global(s: TrainState) -> TrainState:
+        return s.replace(pools=parallel.unlocal(s.pools), key=parallel.unlocal(s.key))
+
+    warm = jax.shard_map(
+        lambda s: to_global(warmup(to_local(s))), mesh=mesh, in_specs=(specs,), out_specs=specs
+    )
+
+    def chunk_body(s: TrainState, it: jax.Array) -> tuple[TrainState, ChunkStats]:
+        s, stats = chunk(to_local(s), it)
+        return to_global(s), stats
+
+    run_chunk = jax.shard_map(
+        chunk_body,
+        mesh=mesh,
+        in_specs=(specs, parallel.REPLICATED),
+        out_specs=(specs, parallel.REPLICATED),
+    )
+
+    def sharded_chunk(state: TrainState, start_iteration: Any) -> tuple[TrainState, ChunkStats]:
+        return run_chunk(state, jnp.asarray(start_iteration, jnp.int32))
+
+    return warm, sharded_chunk
 
 
 def make_eval_env(config: Config, arena: str, perturb: Mapping[str, object] | None = None) -> Any:

@@ -13,13 +13,15 @@ from darcjax.config import AgentConfig
 _MAKERS = {"darc": darc.make, "td3": td3.make, "ddpg": ddpg.make, "da_ddpg": da_ddpg.make}
 
 
-def make_agent(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
-    """The agent named by ``agent.algo``; see :class:`Agent` for its functions."""
+def make_agent(agent: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:
+    """The agent named by ``agent.algo``; see :class:`Agent` for its functions. With ``axis_name`` its
+    ``update`` averages gradients, losses and metrics over that (data-parallel) axis, so it must run inside
+    ``shard_map`` or a ``vmap`` naming the axis (see :func:`darcjax.algo.common.gradient_step`)."""
     try:
         maker = _MAKERS[agent.algo]
     except KeyError:
         raise ValueError(f"agent.algo {agent.algo!r} unknown; allowed: {', '.join(_MAKERS)}") from None
-    return maker(agent, obs_size, action_size)
+    return maker(agent, obs_size, action_size, axis_name)
 
 
 __all__ = ["Agent", "AgentState", "PoolState", "Transition", "make_agent", "pools"]

@@ -156,10 +156,19 @@ def gradient_step(
     params: Params,
     opt_state: optax.OptState,
     loss_fn: Callable[[Params], tuple[jax.Array, Any]],
+    axis_name: str | None = None,
 ) -> tuple[Params, optax.OptState, jax.Array, Params, Any]:
     """One optimiser step on ``loss_fn(params) -> (loss, aux)``; returns params, opt state, loss, grads,
-    aux."""
+    aux.
+
+    With ``axis_name`` (data-parallel training, inside ``shard_map`` or a named ``vmap``) the loss and the
+    gradients are averaged over that axis before the step: every shard's loss is a mean over its equal share
+    of the batch, so these are the loss and gradients of the whole batch, and every shard takes the same
+    step. ``aux`` stays the shard's own.
+    """
     (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+    if axis_name is not None:
+        loss, grads = jax.lax.pmean((loss, grads), axis_name)
     updates, opt_state = opt.update(grads, opt_state, params)
     return optax.apply_updates(params, updates), opt_state, loss, grads, aux
 
@@ -210,9 +219,22 @@ def finish_agent(
     update_with_noise: Callable,
     minibatches: int,
     sample_noise: Callable[[jax.Array, Transition], jax.Array],
+    axis_name: str | None = None,
 ) -> Agent:
     """Assemble an :class:`Agent`: the acting rule from ``judges`` (:func:`make_act`), ``update`` from
-    ``update_with_noise`` and ``sample_noise``."""
+    ``update_with_noise`` and ``sample_noise``.
+
+    ``axis_name``: the data-parallel axis the agent's ``gradient_step`` calls average over (None: one
+    device); the metrics, each a mean over the shard's equal share of the batch, are averaged over it too,
+    so they are the whole batch's."""
+    if axis_name is not None:
+        local = update_with_noise
+
+        def update_with_noise(
+            state: AgentState, batch: Transition, noise: jax.Array
+        ) -> tuple[AgentState, Metrics, dict]:
+            state, metrics, trace = local(state, batch, noise)
+            return state, jax.lax.pmean(metrics, axis_name), trace
 
     def update(state: AgentState, batch: Transition, key: jax.Array) -> tuple[AgentState, Metrics]:
         state, metrics, _ = update_with_noise(state, batch, sample_noise(key, batch))

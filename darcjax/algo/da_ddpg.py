@@ -18,7 +18,7 @@ from darcjax.config import AgentConfig
 MINIBATCHES = 2
 
 
-def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
+def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:
     """DA-DDPG agent; ``minibatches == 2``; acts with the actor whose action the critic values more."""
     nets = Networks.build(cfg, obs_size, action_size)
     actor_opt, critic_opt = common.optimisers(cfg)
@@ -40,10 +40,14 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
             return jnp.mean((q - y) ** 2), q
 
         critic, c_opt, c_loss, c_grads, q = common.gradient_step(
-            critic_opt, state.critics[0], state.critic_opt[0], critic_loss
+            critic_opt, state.critics[0], state.critic_opt[0], critic_loss, axis_name
         )
         actor, a_opt, a_loss, a_grads, _ = common.gradient_step(
-            actor_opt, state.actors[i], state.actor_opt[i], common.actor_loss_fn(nets, critic, mb.obs)
+            actor_opt,
+            state.actors[i],
+            state.actor_opt[i],
+            common.actor_loss_fn(nets, critic, mb.obs),
+            axis_name,
         )
         state = state.replace(
             actors=common.replace_at(state.actors, i, actor),
@@ -81,4 +85,6 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
         return common.smoothing_noise(key, batch.action.shape, cfg)
 
-    return common.finish_agent(nets, cfg, init, (0, 0), update_with_noise, MINIBATCHES, sample_noise)
+    return common.finish_agent(
+        nets, cfg, init, (0, 0), update_with_noise, MINIBATCHES, sample_noise, axis_name
+    )

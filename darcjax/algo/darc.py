@@ -32,7 +32,7 @@ def soft_value(
     return nu * jnp.minimum(m[0], m[1]) + (1.0 - nu) * jnp.maximum(m[0], m[1])
 
 
-def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
+def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:
     """DARC agent; ``minibatches == 2``."""
     nets = Networks.build(cfg, obs_size, action_size)
     actor_opt, critic_opt = common.optimisers(cfg)
@@ -52,11 +52,15 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
             return loss, q_i
 
         critic, c_opt, c_loss, c_grads, q_i = common.gradient_step(
-            critic_opt, state.critics[i], state.critic_opt[i], critic_loss
+            critic_opt, state.critics[i], state.critic_opt[i], critic_loss, axis_name
         )
         # Actor i follows the critic it was just paired with, after that critic's step.
         actor, a_opt, a_loss, a_grads, _ = common.gradient_step(
-            actor_opt, state.actors[i], state.actor_opt[i], common.actor_loss_fn(nets, critic, mb.obs)
+            actor_opt,
+            state.actors[i],
+            state.actor_opt[i],
+            common.actor_loss_fn(nets, critic, mb.obs),
+            axis_name,
         )
         state = state.replace(
             actors=common.replace_at(state.actors, i, actor),
@@ -103,4 +107,6 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
         return common.smoothing_noise(key, batch.action.shape, cfg)
 
-    return common.finish_agent(nets, cfg, init, (0, 1), update_with_noise, MINIBATCHES, sample_noise)
+    return common.finish_agent(
+        nets, cfg, init, (0, 1), update_with_noise, MINIBATCHES, sample_noise, axis_name
+    )

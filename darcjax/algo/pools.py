@@ -244,13 +244,16 @@ def _gather(ring: Ring, idx: jax.Array) -> Transition:
     return jax.tree.map(lambda x: x[idx], ring.data)
 
 
-def sample(state: PoolState, key: jax.Array, n: int) -> Transition:
+def sample(state: PoolState, key: jax.Array, n: int, excellent: jax.Array | None = None) -> Transition:
     """n transitions (leading axis n), uniform with replacement within each pool, O(n).
 
     round(n * M) rows come from the excellent pool and the rest from the ordinary pool, at shuffled
     positions, provided the excellent pool holds at least round(n * M) valid rows; otherwise all n come from
     the ordinary pool (and all from the excellent pool if the ordinary one is empty). With M = 0 the excellent
     pool is never read. Sampling two empty pools returns zero rows: fill before sampling (warm-up).
+
+    ``excellent`` (int32 (), at most n; None: round(n * M)) replaces round(n * M) when M > 0: a data-parallel
+    shard's part of the whole batch's excellent rows (see :func:`darcjax.parallel.excellent_share`).
     """
     k_ord, k_exc, k_perm = jax.random.split(key, 3)
     size_o, size_e = state.ordinary.size, state.excellent.size
@@ -258,6 +261,8 @@ def sample(state: PoolState, key: jax.Array, n: int) -> Transition:
     want = excellent_count(n, state.mix_ratio)
     if want == 0:
         return rows
+    if excellent is not None:
+        want = excellent
     n_exc = jnp.where(size_o == 0, jnp.where(size_e > 0, n, 0), jnp.where(size_e >= want, want, 0))
     is_exc = jax.random.permutation(k_perm, n) < n_exc
     exc = _gather(state.excellent, jax.random.randint(k_exc, (n,), 0, jnp.maximum(size_e, 1)))
@@ -268,10 +273,12 @@ def sample(state: PoolState, key: jax.Array, n: int) -> Transition:
     return jax.tree.map(pick, exc, rows)
 
 
-def sample_minibatches(state: PoolState, key: jax.Array, minibatches: int, batch_size: int) -> Transition:
+def sample_minibatches(
+    state: PoolState, key: jax.Array, minibatches: int, batch_size: int, excellent: jax.Array | None = None
+) -> Transition:
     """Independent ``sample`` calls stacked to leading axes (minibatches, batch_size), as
-    ``Agent.update`` wants."""
-    return jax.vmap(lambda k: sample(state, k, batch_size))(jax.random.split(key, minibatches))
+    ``Agent.update`` wants (``excellent`` as :func:`sample`'s)."""
+    return jax.vmap(lambda k: sample(state, k, batch_size, excellent))(jax.random.split(key, minibatches))
 
 
 def quantile_rank(n_valid: jax.Array, quantile: float) -> jax.Array:
@@ -280,11 +287,51 @@ def quantile_rank(n_valid: jax.Array, quantile: float) -> jax.Array:
     return (n_valid // _QUANTILE_SCALE) * p + ((n_valid % _QUANTILE_SCALE) * p) // _QUANTILE_SCALE
 
 
-def repartition(state: PoolState) -> PoolState:
+def _order_key(x: jax.Array) -> jax.Array:
+    """float32 -> uint32 with the order of the floats (-0.0 and +0.0 the same key; no NaN). Integer
+    operations only, so subnormal floats keep their own keys even where the CPU flushes them to zero."""
+    bits = jax.lax.bitcast_convert_type(x.astype(jnp.float32), jnp.uint32)
+    bits = jnp.where(bits == jnp.uint32(0x80000000), jnp.uint32(0), bits)  # -0.0 -> +0.0
+    # Negative floats: flip every bit (a larger magnitude sorts lower); positive ones: set the sign bit.
+    return jnp.where(bits >> 31 == 1, ~bits, bits | jnp.uint32(0x80000000))
+
+
+def _from_order_key(key: jax.Array) -> jax.Array:
+    bits = jnp.where(key >> 31 == 1, key & jnp.uint32(0x7FFFFFFF), ~key)
+    return jax.lax.bitcast_convert_type(bits, jnp.float32)
+
+
+def global_kth_largest(values: jax.Array, valid: jax.Array, k: jax.Array, axis_name: str) -> jax.Array:
+    """The (k+1)-th largest of ``values[valid]`` over every shard of ``axis_name`` together, exactly
+    (float32 (); meaningless when fewer than k + 1 values are valid). Each shard holds ``values`` and
+    ``valid`` of its own (n,).
+
+    A bisection on the floats' order keys: bit by bit from the top, keep the largest key u for which at least
+    k + 1 valid values (summed over the shards) are >= u; that u is the (k+1)-th largest value itself. 32
+    rounds of an O(n) count and a scalar ``psum``: no shard sees another's rewards.
+    """
+    keys = _order_key(values)
+    bits = jnp.asarray([1 << (31 - i) for i in range(32)], jnp.uint32)
+
+    def settle(best: jax.Array, bit: jax.Array) -> tuple[jax.Array, None]:
+        candidate = best | bit
+        count = jax.lax.psum(jnp.sum(valid & (keys >= candidate), dtype=jnp.int32), axis_name)
+        return jnp.where(count >= k + 1, candidate, best), None
+
+    best, _ = jax.lax.scan(settle, jnp.uint32(0), bits)
+    return _from_order_key(best)
+
+
+def repartition(state: PoolState, axis_name: str | None = None) -> PoolState:
     """Recompute the threshold from the valid ordinary rows; rebuild the unpinned excellent pool.
 
     The rebuilt pool holds the rows with reward > threshold, best first, up to its unpinned capacity.
     One sort of the ordinary rewards: O(C log C) for ordinary capacity C.
+
+    With ``axis_name`` the pools are one data-parallel shard each: N and k count the valid rows of all
+    shards, and the threshold is the (k+1)-th largest reward of all of them (:func:`global_kth_largest`,
+    exact), the one a single pool holding every shard's rows would get. Each shard then rebuilds its own
+    excellent pool from its own rows above that threshold (best first, up to its own capacity).
     """
     ordinary, excellent = state.ordinary, state.excellent
     cap_o = _capacity(ordinary)
@@ -293,8 +340,13 @@ def repartition(state: PoolState) -> PoolState:
     # Negated so that one ascending sort puts the best valid rewards first and invalid rows last.
     neg = jnp.where(valid, -ordinary.data.reward, jnp.inf)
     order = jnp.argsort(neg)
-    k = quantile_rank(n_valid, state.excellent_quantile)
-    kth = -neg[order[jnp.clip(k, 0, cap_o - 1)]]
+    if axis_name is None:
+        k = quantile_rank(n_valid, state.excellent_quantile)
+        kth = -neg[order[jnp.clip(k, 0, cap_o - 1)]]
+    else:
+        n_valid = jax.lax.psum(n_valid, axis_name)
+        k = quantile_rank(n_valid, state.excellent_quantile)
+        kth = global_kth_largest(ordinary.data.reward, valid, k, axis_name)
     threshold = jnp.where(n_valid == 0, jnp.inf, jnp.where(k >= n_valid, -jnp.inf, kth)).astype(jnp.float32)
 
     start = state.pinned

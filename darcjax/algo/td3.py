@@ -18,7 +18,7 @@ from darcjax.config import AgentConfig
 MINIBATCHES = 1
 
 
-def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
+def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:
     """TD3 agent; ``minibatches == 1``; the actor is trained on critic 1, as in the reference code."""
     nets = Networks.build(cfg, obs_size, action_size)
     actor_opt, critic_opt = common.optimisers(cfg)
@@ -46,7 +46,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
         # the same.
         critics, c_opts, c_losses, c_grads, qs = zip(
             *(
-                common.gradient_step(critic_opt, p, o, critic_loss)
+                common.gradient_step(critic_opt, p, o, critic_loss, axis_name)
                 for p, o in zip(state.critics, state.critic_opt, strict=True)
             ),
             strict=True,
@@ -56,7 +56,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
 
         def delayed(state: AgentState) -> tuple[AgentState, jax.Array, common.Params]:
             actor, a_opt, a_loss, a_grads, _ = common.gradient_step(
-                actor_opt, state.actors[0], state.actor_opt[0], actor_loss
+                actor_opt, state.actors[0], state.actor_opt[0], actor_loss, axis_name
             )
             state = state.replace(
                 actors=(actor,),
@@ -71,6 +71,8 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
 
         def skip(state: AgentState) -> tuple[AgentState, jax.Array, common.Params]:
             a_loss = actor_loss(state.actors[0])[0]
+            if axis_name is not None:  # as the stepping branch's: the whole batch's loss
+                a_loss = jax.lax.pmean(a_loss, axis_name)
             return state, a_loss, jax.tree.map(jnp.zeros_like, state.actors[0])
 
         state, a_loss, a_grads = jax.lax.cond(step % cfg.policy_delay == 0, delayed, skip, state)
@@ -93,4 +95,4 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int) -> Agent:
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
         return common.smoothing_noise(key, batch.action.shape, cfg)
 
-    return common.finish_agent(nets, cfg, init, (0,), update_with_noise, MINIBATCHES, sample_noise)
+    return common.finish_agent(nets, cfg, init, (0,), update_with_noise, MINIBATCHES, sample_noise, axis_name)
