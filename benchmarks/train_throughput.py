@@ -3,8 +3,13 @@
     python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --num-envs 256,4096,65536
     python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --batch-sizes 256,4096,32768
     python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --seeds 1,16,64
+    python benchmarks/train_throughput.py --config configs/corridor_3m.yaml --data-parallel 1,2,4
 
-Prints one JSON line per (num_envs, batch, seeds) cell: env steps/s summed over seeds, cross updates/s, the
+``--data-parallel`` sets ``train.data_parallel`` (one seed's environments, pools and batch split over that many
+local devices, gradients averaged over them); on a CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=4``
+makes four devices of it (they share its cores, so the rates there only show that it runs).
+
+Prints one JSON line per (num_envs, batch, seeds, data_parallel) cell: env steps/s summed over seeds, cross updates/s, the
 chunk's seconds, and a profile of one iteration from two programs of the same cell: the full chunk, and the
 same chunk without learning (``updates_per_iteration`` 0: act, step, store, re-partition). ``env_share`` is
 the second's time over the first's; ``bound`` names the part that takes most of the iteration (``learn``: the
@@ -24,15 +29,16 @@ import mujoco
 from _compile import add_workers_option, timed_rows
 
 from darcjax import config as cfglib
-from darcjax.train import compiled, shard_seeds
+from darcjax.train import compiled, place_state
 from darcjax.trainer import make_trainer, seed_keys
 
 
 def _chunk_timer(cfg: cfglib.Config, seeds: int, chunks: int) -> tuple[Callable[[], float], float]:
     """Compile one cell's chunk; returns (a timer giving seconds per chunk, setup + compile seconds)."""
-    fns = compiled(make_trainer(cfg))
+    tr = make_trainer(cfg)
+    fns = compiled(tr)
     t0 = time.perf_counter()
-    state = shard_seeds(fns.warmup(fns.init(seed_keys(0, seeds))), seeds)
+    state = fns.warmup(place_state(tr, fns.init(seed_keys(0, seeds)), seeds))
     chunk = fns.chunk.lower(state, 0).compile()
     jax.block_until_ready(state)
     setup_s = time.perf_counter() - t0
@@ -66,6 +72,7 @@ def cell(cfg: cfglib.Config, seeds: int, chunks: int) -> Callable[[], Callable[[
                 "num_envs": cfg.env.num_envs,
                 "batch_size": cfg.agent.batch_size,
                 "seeds": seeds,
+                "data_parallel": cfg.train.data_parallel,
                 "updates_per_iteration": cfg.train.updates_per_iteration,
                 "device": jax.devices()[0].device_kind,
                 "devices": jax.device_count(),
@@ -97,13 +104,18 @@ def main() -> None:
     p.add_argument("--num-envs", help="comma-separated (default: the config's)")
     p.add_argument("--batch-sizes", help="comma-separated agent.batch_size values (default: the config's)")
     p.add_argument("--seeds", default="1", help="comma-separated vmapped seed counts")
+    p.add_argument(
+        "--data-parallel", help="comma-separated train.data_parallel values (devices per seed; default 1)"
+    )
     p.add_argument("--chunks", type=int, default=5, help="timed chunks per program")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     add_workers_option(p)
     a = p.parse_args()
     cells = []
-    for n, b, s in itertools.product(_ints(a.num_envs), _ints(a.batch_sizes), _ints(a.seeds)):
+    grid = itertools.product(_ints(a.num_envs), _ints(a.batch_sizes), _ints(a.seeds), _ints(a.data_parallel))
+    for n, b, s, d in grid:
         over = [*a.set, *([f"env.num_envs={n}"] if n else []), *([f"agent.batch_size={b}"] if b else [])]
+        over += [f"train.data_parallel={d}"] if d else []
         cells.append(cell(cfglib.load(a.config, over), s or 1, a.chunks))
     for row in timed_rows(cells, a.compile_workers):
         print(json.dumps(row), flush=True)

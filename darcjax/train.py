@@ -1,7 +1,7 @@
 """``python -m darcjax.train``: run a config, log, evaluate and checkpoint between compiled chunks.
 
     python -m darcjax.train [--config configs/NAME.yaml] [--set section.field=value ...] [--seeds N]
-                            [--out runs/NAME] [--resume runs/NAME]
+                            [--data-parallel D] [--out runs/NAME] [--resume runs/NAME]
 
 With no arguments it runs the shipped ``quick.yaml`` into ``runs/quick-<time>``. The run folder receives
 ``config.yaml``, ``run.json``, ``metrics.csv``, TensorBoard events under ``tb/``, orbax checkpoints under
@@ -28,7 +28,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, cli, compile_cache, demonstrations, memory
+from darcjax import __version__, cli, compile_cache, demonstrations, memory, parallel
 from darcjax import config as cfglib
 from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import Config, ConfigError
@@ -76,6 +76,8 @@ class _Compiled:
     chunk: Any
     evaluate: Any
     check: Any
+    trainer: Trainer
+    """The trainer they come from (its mesh and specs place a data-parallel state)."""
 
 
 def compiled(tr: Trainer) -> _Compiled:
@@ -95,6 +97,7 @@ def compiled(tr: Trainer) -> _Compiled:
         chunk=jax.jit(jax.vmap(tr.chunk, in_axes=(0, None))),
         evaluate=jax.jit(jax.vmap(tr.evaluate, in_axes=(0, 0, None))),
         check=jax.jit(check),
+        trainer=tr,
     )
 
 
@@ -118,6 +121,25 @@ def shard_seeds(tree: Any, seeds: int) -> Any:
     return jax.device_put(tree, jax.tree.map(lambda x: _leaf_sharding(sharding, x), tree))
 
 
+def state_shardings(tr: Trainer, state: Any, seeds: int) -> Any | None:
+    """Where each leaf of a seed-batched train state (arrays or ``jax.ShapeDtypeStruct``) lives: with
+    ``train.data_parallel`` > 1 the trainer's specs behind the seed axis (agent replicated; environments,
+    pools and keys split over its devices; the seeds vmapped on each); otherwise the seed axis over the
+    local devices when it divides evenly; None: where JAX puts it (one device)."""
+    if tr.mesh is not None:
+        return parallel.shardings(tr.specs, state, tr.mesh, leading=1)
+    sharding = _seed_sharding(seeds)
+    if sharding is None:
+        return None
+    return jax.tree.map(lambda x: _leaf_sharding(sharding, x), state)
+
+
+def place_state(tr: Trainer, state: Any, seeds: int) -> Any:
+    """``state`` put where :func:`state_shardings` says (init's output and restored checkpoints)."""
+    where = state_shardings(tr, state, seeds)
+    return state if where is None else jax.device_put(state, where)
+
+
 @dataclass
 class Programs:
     """The run's XLA executables, compiled side by side (see :func:`compile_programs`)."""
@@ -135,16 +157,13 @@ def compile_programs(fns: _Compiled, keys: jax.Array, seeds: int) -> Programs:
     own thread (XLA compiles with the GIL released), from abstract shapes: the compile wall is the slowest
     program's, not the sum.
     With the persistent compilation cache on (:mod:`darcjax.compile_cache`) a repeated run reads them back.
-    The state's leading seed axis carries :func:`shard_seeds`' sharding, so the executables take it as is."""
+    The state carries :func:`state_shardings`' placement (:func:`place_state`), so the executables take it
+    as is."""
     t0 = time.perf_counter()
-    sharding = _seed_sharding(seeds)
-
-    def placed(x: Any) -> Any:
-        if sharding is None:
-            return x
-        return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=_leaf_sharding(sharding, x))
-
-    state = jax.tree.map(placed, jax.eval_shape(fns.init, keys))
+    state = jax.eval_shape(fns.init, keys)
+    where = state_shardings(fns.trainer, state, seeds)
+    if where is not None:
+        state = jax.tree.map(lambda x, w: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=w), state, where)
     eval_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
 
     def chunk_and_check() -> tuple[Any, Any]:
@@ -256,6 +275,14 @@ def run(
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
     log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
+    if tc.data_parallel > 1:
+        d = tc.data_parallel
+        log(
+            f"data parallel over {d} {jax.local_devices()[0].platform} devices: {config.env.num_envs // d} "
+            f"environments, 1/{d} of each pool and {config.agent.batch_size // d} rows of each minibatch per "
+            "device; gradients averaged over the devices"
+            + (f"; the {seeds} seeds vmapped on each device" if seeds > 1 else "")
+        )
     run_rows = stored_transitions(config)
     if run_rows > config.pools.ordinary_capacity:
         log(
@@ -282,7 +309,7 @@ def run(
         "evaluation, side by side)"
     )
     t0 = time.perf_counter()
-    state = shard_seeds(programs.init(keys), seeds)
+    state = place_state(tr, programs.init(keys), seeds)
     best_success = -1.0
     chunk_index = 0
     wall_before = 0.0
@@ -305,14 +332,14 @@ def run(
         state = state.replace(
             agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]
         )
-        # Restored arrays come back unsharded; the programs take the seed axis spread as init made it.
+        # Restored arrays come back unsharded; the programs take the state placed as init's was.
         if meta["pools_included"]:
-            state = shard_seeds(state.replace(pools=tree["pools"]), seeds)
+            state = place_state(tr, state.replace(pools=tree["pools"]), seeds)
         else:
             log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
             # The refill's steps are not training steps: the counter stays the checkpoint's.
             steps = jax.numpy.full_like(tree["env_steps"], int(meta["env_steps"]))
-            state = programs.warmup(shard_seeds(state, seeds)).replace(env_steps=steps)
+            state = programs.warmup(place_state(tr, state, seeds)).replace(env_steps=steps)
         chunk_index = meta["chunk"]
         best_success = meta["best_success"]
         had_best = ckpt.best() is not None
@@ -502,7 +529,10 @@ def run(
 def _check_run_memory(tr: Trainer, fns: _Compiled, keys: jax.Array, seeds: int) -> None:
     """ConfigError when the run cannot fit the devices or the host (see :mod:`darcjax.memory`)."""
     n = len(jax.local_devices())
-    need = memory.training_need(tr, fns.init, fns.evaluate, keys, n if n > 1 and seeds % n == 0 else 1)
+    spread = n if n > 1 and seeds % n == 0 else 1
+    if tr.mesh is not None:  # a lower bound still: the replicated agent is counted once
+        spread = tr.config.train.data_parallel
+    need = memory.training_need(tr, fns.init, fns.evaluate, keys, spread)
     memory.check(
         need, "lower env.num_envs, train.eval_envs, train.eval_episodes, the pools' capacities or --seeds"
     )
@@ -590,6 +620,14 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     p.add_argument("--config", help="YAML config file (default: the shipped quick.yaml)")
     cli.add_overrides(p)
     p.add_argument("--seeds", type=int, default=None, help="independent seeds trained in one program")
+    p.add_argument(
+        "--data-parallel",
+        type=int,
+        default=None,
+        metavar="D",
+        help="train on D local devices, environments, pools and batches split over them "
+        "(sets train.data_parallel)",
+    )
     p.add_argument("--out", help="new run folder (default runs/<config>-<time>)")
     p.add_argument(
         "--resume",
@@ -599,9 +637,10 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     a = p.parse_args(argv)
     compile_cache.configure(a)
     if a.resume:
-        if a.config or a.set or a.out or a.seeds:
+        if a.config or a.set or a.out or a.seeds or a.data_parallel is not None:
             p.error(
-                "--resume takes the run's own config and seeds; do not combine it with --config/--set/--out/--seeds"
+                "--resume takes the run's own config and seeds; do not combine it with "
+                "--config/--set/--out/--seeds/--data-parallel"
             )
         run_dir = Path(a.resume)
         try:
@@ -612,6 +651,8 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
             p.error(str(e))
         return cfg, run_dir, seeds, True
     path = Path(a.config) if a.config else cfglib.builtin_config_path("quick")
+    if a.data_parallel is not None:
+        a.set = [*(a.set or []), f"train.data_parallel={a.data_parallel}"]
     try:
         cfg = cfglib.load(path, a.set)
     except ConfigError as e:
@@ -649,6 +690,7 @@ def _main(cfg: Config, run_dir: Path, seeds: int, resume: bool) -> int:
     print(
         f"darcjax {__version__} | jax {jax.__version__} on {jax.devices()[0].platform} x{jax.device_count()} | "
         f"run {run_dir} | {cfg.env.arena} | {cfg.agent.algo} | {seeds} seed(s)"
+        + (f" | data parallel x{cfg.train.data_parallel}" if cfg.train.data_parallel > 1 else "")
     )
     try:
         result = run(cfg, run_dir, seeds=seeds, resume=resume)
