@@ -10,11 +10,16 @@ local devices. The train state has two kinds of leaves:
   ``capacity / D`` rows and their own ring pointers; each device draws its own noise).
 
 With several seeds, the seed axis is vmapped in front of all of these on every device.
+
+:func:`shard_map` turns JAX's varying-axes typing off (``check_vma=False``): the collectives are explicit,
+as under a ``vmap`` that names the axis. With the typing on, the gradient of a replicated parameter is
+already summed over the devices by JAX's transpose, and ``gradient_step``'s ``pmean`` would then average a
+sum (the gradients D times too large).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -42,6 +47,13 @@ def data_mesh(shards: int, devices: Sequence[Any] | None = None) -> Mesh:
             f"--xla_force_host_platform_device_count={shards} makes {shards} devices of it)"
         )
     return Mesh(np.array(devices[:shards]), (DATA_AXIS,))
+
+
+def shard_map(f: Callable, mesh: Mesh, in_specs: Any, out_specs: Any) -> Callable:
+    """``jax.shard_map`` of ``f`` over ``mesh`` with explicit collectives (see the module docstring): a
+    value declared replicated (``PartitionSpec()``) must be made equal on every device by the program
+    itself (``pmean`` of gradients, ``psum`` of counts)."""
+    return jax.shard_map(f, mesh=mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False)
 
 
 def excellent_share(batch_size: int, mix_ratio: float, shards: int, axis_name: str) -> jax.Array:
@@ -109,6 +121,7 @@ __all__ = [
     "excellent_share",
     "local",
     "place",
+    "shard_map",
     "shardings",
     "split_rows",
     "stack",

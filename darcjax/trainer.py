@@ -27,6 +27,7 @@ leaves are sharded.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -185,13 +186,7 @@ def make_trainer(
     )
     step_batch = jax.vmap(env.step)
 
-    def repartition(p: Any) -> Any:
-        if axis is None:
-            return pools.repartition(p)
-        p = pools.repartition(p, axis)
-        # The global threshold is the same on every device; typed as the shard's own (as the pools that
-        # hold it) so that both branches of the every-K cond agree under shard_map.
-        return p.replace(threshold=jax.lax.pcast(p.threshold, axis, to="varying"))
+    repartition = functools.partial(pools.repartition, axis_name=axis)
 
     def psum(x: Any) -> Any:
         return x if axis is None else jax.lax.psum(x, axis)
@@ -304,8 +299,8 @@ def make_trainer(
             stats.update({k: pmean(stats[k]) for k in env_means})
         p = state.pools
         stats["excellent_fraction"] = psum(p.excellent.size) / jnp.maximum(psum(p.ordinary.size), 1)
-        # The same global threshold on every device (pmax only says so to shard_map).
-        stats["threshold"] = p.threshold if axis is None else jax.lax.pmax(p.threshold, axis)
+        # The global threshold, computed alike on every device.
+        stats["threshold"] = p.threshold
         return state, ChunkStats(**stats)
 
     specs = None
@@ -349,19 +344,14 @@ def _data_parallel(
     def to_global(s: TrainState) -> TrainState:
         return s.replace(pools=parallel.unlocal(s.pools), key=parallel.unlocal(s.key))
 
-    warm = jax.shard_map(
-        lambda s: to_global(warmup(to_local(s))), mesh=mesh, in_specs=(specs,), out_specs=specs
-    )
+    warm = parallel.shard_map(lambda s: to_global(warmup(to_local(s))), mesh, (specs,), specs)
 
     def chunk_body(s: TrainState, it: jax.Array) -> tuple[TrainState, ChunkStats]:
         s, stats = chunk(to_local(s), it)
         return to_global(s), stats
 
-    run_chunk = jax.shard_map(
-        chunk_body,
-        mesh=mesh,
-        in_specs=(specs, parallel.REPLICATED),
-        out_specs=(specs, parallel.REPLICATED),
+    run_chunk = parallel.shard_map(
+        chunk_body, mesh, (specs, parallel.REPLICATED), (specs, parallel.REPLICATED)
     )
 
     def sharded_chunk(state: TrainState, start_iteration: Any) -> tuple[TrainState, ChunkStats]:

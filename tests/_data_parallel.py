@@ -19,6 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from _tiny import TINY  # noqa: E402
 
+from darcjax import parallel  # noqa: E402
 from darcjax.algo import Transition, make_agent  # noqa: E402
 from darcjax.config import AgentConfig  # noqa: E402
 from darcjax.parallel import DATA_AXIS  # noqa: E402
@@ -97,11 +98,12 @@ def split_update(algo: str, shards: int, mode: str) -> dict:
             s, m = run_shard(s, *local)
             return jax.tree.map(lambda x: x[None], (s, m))
 
-        f = jax.shard_map(
+        # as the trainer runs its chunk; out: every shard's own copy, to compare them
+        f = parallel.shard_map(
             body,
-            mesh=mesh,
-            in_specs=(PartitionSpec(), PartitionSpec(DATA_AXIS), PartitionSpec(DATA_AXIS)),
-            out_specs=PartitionSpec(DATA_AXIS),  # every shard's own copy, to compare them
+            mesh,
+            (PartitionSpec(), PartitionSpec(DATA_AXIS), PartitionSpec(DATA_AXIS)),
+            PartitionSpec(DATA_AXIS),
         )
         got_state, got_metrics = jax.jit(f)(state, bs, ns)
 
