@@ -56,7 +56,8 @@ MIX_FAMILIES = ("corridor", "rooms", "corridor_3m", "corridor_2m")
 arena's generator), and the named training corridors with their obstacles jittered (``env.mix_jitter``)."""
 PROCEDURAL_ARENAS = ("mix", "heldout")
 """Arenas whose bank holds one procedural layout per variant, each from its own generator seed."""
-ALGOS = ("darc", "td3", "ddpg", "da_ddpg")
+ALGOS = ("darc", "td3", "ddpg", "da_ddpg", "ppo")
+"""``ppo`` is Brax's PPO through :mod:`darcjax.env.adapters.brax` (the ``ppo`` section; extra ``brax``)."""
 
 Range = tuple[float, float]
 """(low, high), low <= high."""
@@ -425,6 +426,35 @@ class TrainConfig(_Section):
     """Pools bigger than this are left out of checkpoints and refilled on resume."""
 
 
+class PPOConfig(_Section):
+    """Brax's PPO (``agent.algo: ppo``, :mod:`darcjax.ppo_train`): the ``brax.training.agents.ppo.train``
+    arguments darcjax does not take from other sections. From the others: ``env.num_envs``, ``env.max_steps``
+    (its ``episode_length``), ``agent.gamma`` (``discounting``), ``agent.actor_hidden`` / ``critic_hidden`` /
+    ``activation`` (the networks), ``train.total_env_steps``, ``train.eval_every`` (one Brax epoch),
+    ``train.seed``. Other algorithms ignore this section."""
+
+    learning_rate: Positive = 3e-4
+    """Adam step size."""
+    entropy_cost: NonNegative = 1e-2
+    """Weight of the entropy bonus."""
+    unroll_length: PositiveInt = 20
+    """Steps per environment in one unroll (steps)."""
+    batch_size: PositiveInt = 256
+    """Unrolls per minibatch (a minibatch is batch_size * unroll_length transitions)."""
+    num_minibatches: PositiveInt = 8
+    """Minibatches per update; batch_size * num_minibatches must be a multiple of env.num_envs."""
+    num_updates_per_batch: PositiveInt = 4
+    """Passes over the collected batch per update."""
+    reward_scaling: Positive = 0.01
+    """Factor on rewards before the loss (darcjax's rewards reach +-400 a step)."""
+    clipping_epsilon: Positive = 0.2
+    """PPO ratio clip."""
+    gae_lambda: Fraction = 0.95
+    """GAE lambda."""
+    max_grad_norm: Positive | None = 1.0
+    """Global gradient-norm clip; None: no clip."""
+
+
 class PlannerConfig(_Section):
     """The demonstration expert (:mod:`darcjax.planner`, ``python -m darcjax.collect``): metres, seconds,
     radians. The defaults are the setting ``benchmarks/planner_quality.py`` reports; none depends on the
@@ -494,6 +524,18 @@ class Config(_Section):
     pools: PoolsConfig = PoolsConfig()
     train: TrainConfig = TrainConfig()
     planner: PlannerConfig = PlannerConfig()
+    ppo: PPOConfig = PPOConfig()
+
+    @model_validator(mode="after")
+    def _ppo_batches_fit(self) -> Config:
+        # Brax's PPO collects batch_size * num_minibatches unrolls per update, spread evenly over the envs.
+        p, n = self.ppo, self.env.num_envs
+        if self.agent.algo == "ppo" and (p.batch_size * p.num_minibatches) % n:
+            raise ValueError(
+                f"ppo.batch_size ({p.batch_size}) x ppo.num_minibatches ({p.num_minibatches}) must be a "
+                f"multiple of env.num_envs ({n}) for agent.algo ppo"
+            )
+        return self
 
     @model_validator(mode="after")
     def _trains_on_training_layouts(self) -> Config:

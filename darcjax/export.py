@@ -38,6 +38,11 @@ from darcjax.deploy.spec import (
 )
 
 ONNX_OPSET = 17
+PPO_NOT_EXPORTED = (
+    "agent.algo ppo is not exported: the runtime runs darcjax's deterministic tanh actors, and a Brax PPO "
+    "policy (running observation statistics, a Gaussian head) has no such layout yet; evaluate it with "
+    "python -m darcjax.evaluate"
+)
 
 
 # --- flax params <-> runtime tensors ---------------------------------------------------------------------
@@ -384,6 +389,15 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
     if (why := cli.folder_problem(a.out)) is not None:
         p.error(f"--out {why}")
+    if (Path(a.run) / "config.yaml").is_file():
+        from darcjax import config as cfglib
+
+        try:
+            algo = cfglib.load(Path(a.run) / "config.yaml").agent.algo
+        except ConfigError as e:
+            p.error(str(e))
+        if algo == "ppo":
+            p.error(PPO_NOT_EXPORTED)
     try:
         spec = export_run(a.run, a.out, a.checkpoint, a.seed, a.actor, a.onnx, a.force)
     except (ConfigError, FileNotFoundError, FileExistsError, ValueError) as e:

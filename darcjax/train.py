@@ -232,6 +232,10 @@ def run(
     ``stop_after_chunks`` ends the loop early after that many chunks in this call (tests use it to simulate an
     interruption); the run can then be resumed.
     """
+    if config.agent.algo == "ppo":  # trained by Brax's PPO; the same run folder
+        from darcjax import ppo_train
+
+        return ppo_train.run(config, run_dir, seeds, resume, progress, log, stop_after_chunks)
     run_dir = Path(run_dir)
     tc = config.train
     if resume:

@@ -52,7 +52,10 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
             "env.arena=moon",
             r"env\.arena: Input should be 'open', .*'random', 'mix' or 'heldout' \(got 'moon'\)",
         ),
-        ("agent.algo=sac", r"agent\.algo: Input should be 'darc', 'td3', 'ddpg' or 'da_ddpg' \(got 'sac'\)"),
+        (
+            "agent.algo=sac",
+            r"agent\.algo: Input should be 'darc', 'td3', 'ddpg', 'da_ddpg' or 'ppo' \(got 'sac'\)",
+        ),
         ("pools.mix_ratio=1.5", r"pools\.mix_ratio: Input should be less than or equal to 1 \(got 1.5\)"),
         ("agent.gamma=1.0", r"agent\.gamma: Input should be less than 1"),
         ("agent.batch_size=big", r"agent\.batch_size: Input should be a valid integer"),

@@ -10,7 +10,14 @@ from darcjax.algo.common import Agent, AgentState
 from darcjax.algo.pools import PoolState, Transition
 from darcjax.config import AgentConfig
 
-_MAKERS = {"darc": darc.make, "td3": td3.make, "ddpg": ddpg.make, "da_ddpg": da_ddpg.make}
+
+def _ppo(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
+    from darcjax.algo import ppo  # brax is an optional extra: imported only for a PPO run
+
+    return ppo.make(agent, obs_size, action_size)
+
+
+_MAKERS = {"darc": darc.make, "td3": td3.make, "ddpg": ddpg.make, "da_ddpg": da_ddpg.make, "ppo": _ppo}
 
 
 def make_agent(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
