@@ -28,6 +28,7 @@ TINY_PPO = [
 ]
 
 
+@pytest.mark.slow
 def test_ppo_run_folder(tmp_path, capsys):
     run = tmp_path / "ppo"
     args = ["--config", str(builtin_config_path("quick"))] + [x for s in TINY_PPO for x in ("--set", s)]
