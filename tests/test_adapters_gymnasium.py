@@ -139,6 +139,30 @@ def test_render_frame(nav):
     assert gadapt.NavGymEnv(nav_env=nav).render() is None  # no render mode: nothing drawn
 
 
+def test_render_after_the_last_step_shows_its_end(nav):
+    """After an episode's last step, render() draws where it ended, not the next start the native env has
+    already placed. The answer: the same env with one more allowed step, run on the same key and actions,
+    has not reset at that step (its state is the end), so its drawing is the frame expected."""
+    env = gadapt.NavGymEnv(nav_env=nav, render_mode="rgb_array", render_size=(160, 160))
+    longer = make("corridor_2m", **{**FIELDS, "max_steps": FIELDS["max_steps"] + 1})
+    state = jax.jit(longer.reset)(jax.random.PRNGKey(1))
+    step = jax.jit(longer.step)
+    env.reset(seed=1)
+    a = np.array([-1.0, 0.5], np.float32)  # turning on the spot (v = 0): no wall, no goal
+    for _ in range(FIELDS["max_steps"]):
+        *_, trunc, _ = env.step(a)
+        state = step(state, jnp.asarray(a))
+    assert trunc and not bool(state.truncated | state.terminated)
+    end = gadapt.render_state(longer, state, (160, 160))
+    np.testing.assert_array_equal(env.render(), end)
+    np.testing.assert_array_equal(
+        np.asarray(env.state.data.qpos[:2]), np.asarray(nav.bank.qpos[env.state.variant, :2])
+    )
+    assert not np.array_equal(gadapt.render_state(nav, env.state, (160, 160)), end)  # the next start differs
+    env.reset(seed=2)
+    np.testing.assert_array_equal(env.render(), gadapt.render_state(nav, env.state, (160, 160)))
+
+
 def test_registered_ids():
     assert set(gadapt.IDS.values()) <= set(gymnasium.registry)
     env = gymnasium.make("darcjax/Corridor2m-v0", **FIELDS)

@@ -4,7 +4,8 @@
   ``reset(seed=s)`` starts the episode ``NavEnv.reset(jax.random.PRNGKey(s))`` starts, and each ``step``
   returns that env's observation at the end of the step (``EnvState.final_obs``), reward, ``terminated``
   (goal or collision) and ``truncated`` (``env.max_steps`` reached): the native values, as NumPy. After
-  either, call ``reset``, as Gymnasium asks (the native auto-reset inside ``step`` is not shown).
+  either, call ``reset``, as Gymnasium asks (the native auto-reset inside ``step`` is not shown: ``render()``
+  after an episode's last step draws that step's end, not the next episode's start).
 - :class:`NavVectorEnv`: ``num_envs`` environments as one ``gymnasium.vector.VectorEnv``, stepped by the
   jitted, vmapped ``NavEnv.step``. It resets finished environments in the same step (Gymnasium's
   ``AutoresetMode.SAME_STEP``, which is the native env's own rule): ``obs`` is the next episode's first
@@ -149,8 +150,25 @@ class NavGymEnv(gymnasium.Env):
         self._reset = jax.jit(self.nav.reset)
         self._reset_to = jax.jit(self.nav.reset_to)
         self._step = jax.jit(self.nav.step)
+        self._end_state = jax.jit(self._episode_end)
         self.state: Any = None
-        """The native ``EnvState`` (None before the first reset)."""
+        """The native ``EnvState`` (None before the first reset); after an episode's last step, the next
+        episode's start (the native env resets inside ``step``)."""
+        self._ended: tuple[Any, Any] | None = None
+        """(state before the last step, its action) while the episode has ended and ``reset`` has not run."""
+
+    def _episode_end(self, prev: Any, action: jax.Array) -> Any:
+        """The state at the end of the step from ``prev`` with ``action`` before the native auto-reset: the
+        same command and physics ``NavEnv.step`` runs (so the same pose), with that step's observation."""
+        nxt = self.nav.step(prev, action)
+        cmd, _ = self.nav._execute(prev, action)
+        return nxt.replace(
+            data=self.nav.physics(prev.data, cmd),
+            obs=nxt.final_obs,
+            goal=prev.goal,
+            obstacles=prev.obstacles,
+            variant=prev.variant,
+        )
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -159,13 +177,15 @@ class NavGymEnv(gymnasium.Env):
         key = _key(seed, self.np_random)
         variant = (options or {}).get("variant")
         self.state = self._reset(key) if variant is None else self._reset_to(key, jnp.int32(variant))
+        self._ended = None
         obs, clearance = jax.device_get((self.state.obs, self.state.clearance))
         return np.asarray(obs), {"clearance": float(clearance)}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.state is None:
             raise RuntimeError("call reset() before step()")
-        self.state = self._step(self.state, jnp.asarray(action, jnp.float32))
+        prev, action = self.state, jnp.asarray(action, jnp.float32)
+        self.state = self._step(prev, action)
         s = jax.device_get(
             (
                 self.state.final_obs,
@@ -182,19 +202,21 @@ class NavGymEnv(gymnasium.Env):
             "reward_terms": {k: float(v) for k, v in terms.items()},
             "clearance": float(clearance),
         }
-        if terminated or truncated:
+        self._ended = (prev, action) if terminated or truncated else None
+        if self._ended is not None:
             info["episode_metrics"] = {k: v.item() for k, v in _episode_metrics(metrics).items()}
         return np.asarray(obs), float(reward), bool(terminated), bool(truncated), info
 
     def render(self) -> np.ndarray | None:
-        """The current state drawn top-down (after an episode's last step: the next episode's start, which
-        the native env has already drawn)."""
+        """The current state drawn top-down; after an episode's last step (terminated or truncated, before
+        ``reset``), that step's end: the robot where the episode ended, its goal and its last scan."""
         if self.render_mode is None:
             gymnasium.logger.warn("render() without a render_mode: pass render_mode='rgb_array'")
             return None
         if self.state is None:
             raise RuntimeError("call reset() before render()")
-        return render_state(self.nav, self.state, self.render_size)
+        state = self.state if self._ended is None else self._end_state(*self._ended)
+        return render_state(self.nav, state, self.render_size)
 
 
 class NavVectorEnv(VectorEnv):
