@@ -26,6 +26,9 @@ from darcjax.parallel import DATA_AXIS  # noqa: E402
 
 OBS, ACT = 6, 2
 ALGOS = ("darc", "td3", "ddpg", "da_ddpg")
+DEVICE_ALGOS = ("darc", "ddpg")
+"""Checked on 4 real devices too (the shared gradient step of two actors and of one; each agent costs a
+compile of a minute on a 2-core machine)."""
 SMALL = {"actor_hidden": (16, 16), "critic_hidden": (16, 16, 16), "batch_size": 32}
 UPDATES = 2  # TD3 steps its actor on the 2nd
 
@@ -187,8 +190,12 @@ def _runs(out: Path) -> dict:
 
 
 def main(out: Path) -> None:
+    from darcjax import compile_cache
+
+    # A cache of this call's own: the whole run compiles, the stopped and the resumed run read it back.
+    compile_cache.enable(out / "jax-cache")
     result = {"devices": jax.device_count()}
-    result["updates"] = [split_update(a, 4, "devices") for a in ALGOS]
+    result["updates"] = [split_update(a, 4, "devices") for a in DEVICE_ALGOS]
     result["warmup"] = _threshold_after_warmup(4)
     result.update(_runs(out))
     (out / "result.json").write_text(json.dumps(result, indent=1))

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _data_parallel import ALGOS, split_update
+from _data_parallel import ALGOS, DEVICE_ALGOS, split_update
 from _tiny import TINY
 
 from darcjax import config as cfglib
@@ -202,7 +202,7 @@ def one_device_run(tmp_path_factory):
 def test_on_four_devices_the_split_update_is_the_one_device_update(four_devices):
     _, result = four_devices
     assert result["devices"] == 4
-    assert [r["algo"] for r in result["updates"]] == list(ALGOS)
+    assert [r["algo"] for r in result["updates"]] == list(DEVICE_ALGOS)
     for r in result["updates"]:
         _close_updates(r)
 
