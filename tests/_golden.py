@@ -1,7 +1,12 @@
-"""A fixed-key rollout on corridor_3m, recorded once from the environment before the domain randomisation
-fields existed (tests/data/golden_corridor_3m.npz); test_env_randomisation compares today's episodes with it.
+"""Fixed-key rollouts recorded once from the environment, to check later changes keep episodes bit for bit:
 
-    python tests/_golden.py   # rewrite the file (only when episodes are meant to change)
+- ``golden_corridor_3m.npz``: corridor_3m (static obstacles), recorded before the domain randomisation
+  fields existed; test_env_randomisation compares today's episodes with it.
+- ``golden_mocap.npz``: the layout mix (47 mocap slots) and corridor_3m with its obstacles jittered (mocap
+  bodies), recorded before obstacle geom poses came from the start bank instead of per-step kinematics;
+  test_env_planar compares today's ``env.lidar_backend: mjx`` episodes with it.
+
+    python tests/_golden.py   # rewrite the files (only when episodes are meant to change)
 """
 
 from pathlib import Path
@@ -12,15 +17,22 @@ import numpy as np
 from darcjax.env import make
 
 FILE = Path(__file__).parent / "data" / "golden_corridor_3m.npz"
+MOCAP_FILE = Path(__file__).parent / "data" / "golden_mocap.npz"
 ENV = {"start_variants": 8, "goal_candidates": 16, "max_steps": 25}
+MOCAP = {
+    "mix": ("mix", {"mix_layouts": 16, "goal_candidates": 16, "max_steps": 25}),
+    "jitter": ("corridor_3m", {**ENV, "obstacle_jitter": 0.1}),
+}
+"""name -> (arena, env fields) of the mocap recordings."""
 NUM_ENVS, STEPS = 4, 60
+NAMES = ("obs", "final_obs", "reward", "terminated", "truncated", "qpos", "prev_command")
 
 
-def rollout(**overrides: object) -> dict[str, np.ndarray]:
+def rollout(arena: str = "corridor_3m", env_fields: dict | None = None, **overrides: object) -> dict:
     """obs, final_obs, reward, terminated, truncated, qpos, prev_command of every step (STEPS, NUM_ENVS, ...)
     under uniform random actions of key 1, from resets of key 0; env defaults (lidar noise on) plus
-    ``overrides``."""
-    env = make("corridor_3m", **{**ENV, **overrides})
+    ``env_fields`` (default :data:`ENV`) and ``overrides``."""
+    env = make(arena, **{**(ENV if env_fields is None else env_fields), **overrides})
     step = jax.vmap(env.step)
 
     @jax.jit
@@ -35,11 +47,19 @@ def rollout(**overrides: object) -> dict[str, np.ndarray]:
 
         return jax.lax.scan(body, state, jax.random.split(key, STEPS))[1]
 
-    names = ("obs", "final_obs", "reward", "terminated", "truncated", "qpos", "prev_command")
-    return dict(zip(names, (np.asarray(x) for x in run(jax.random.key(1))), strict=True))
+    return dict(zip(NAMES, (np.asarray(x) for x in run(jax.random.key(1))), strict=True))
+
+
+def mocap_rollouts(**overrides: object) -> dict[str, np.ndarray]:
+    """Every :data:`MOCAP` recording, keys ``<name>/<field>``."""
+    out = {}
+    for name, (arena, fields) in MOCAP.items():
+        out.update({f"{name}/{k}": v for k, v in rollout(arena, fields, **overrides).items()})
+    return out
 
 
 if __name__ == "__main__":
     FILE.parent.mkdir(exist_ok=True)
     np.savez_compressed(FILE, **rollout())
-    print(f"wrote {FILE}")
+    np.savez_compressed(MOCAP_FILE, **mocap_rollouts())
+    print(f"wrote {FILE} and {MOCAP_FILE}")
