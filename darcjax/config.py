@@ -144,6 +144,13 @@ class EnvConfig(_Section):
     lidar_fov: Annotated[float, Field(gt=0, le=2 * math.pi)] = math.pi
     lidar_min_range: Positive = 0.12
     lidar_max_range: Positive = 3.5
+    lidar_backend: Literal["mjx", "planar"] = "mjx"
+    """How the beams are cast. ``mjx`` (default): ``mjx.ray`` against every geom of the model (parked obstacle
+    slots included). ``planar``: :mod:`darcjax.env.planar`, the same beams solved in the horizontal lidar
+    plane (every surface is vertical: box faces, capsule sides, planes) without forward kinematics; equal to
+    ``mjx.ray``'s ranges to float32 rounding (tests/test_env_planar.py) and several times faster on the layout
+    mix. Episodes then differ from ``mjx``'s by that rounding: a run is reproduced only with the backend it
+    was trained with."""
     lidar_noise: NonNegative = 0.01
     """Standard deviation of Gaussian range noise in metres, added to every clipped reading (each beam, each
     step and each episode's first observation), then clipped again. The evaluation env sets it to 0 unless

@@ -12,7 +12,8 @@ must be cheap. The env therefore precomputes on the host a bank of N start varia
   seed (:mod:`darcjax.env.families`), with its own start yaw and goals from the same generator.
 
 Per variant the bank stores the obstacle (mocap) poses, the start pose, the noise-free lidar scan at the
-start (cast once with mjx at build time), and ``env.goal_candidates`` goals drawn from the reachable free
+start (cast once at build time, by ``env.lidar_backend``), the geoms' poses at the start where the step's
+``mjx.ray`` beams read them without running kinematics (mocap obstacles under the ``unicycle`` base), and ``env.goal_candidates`` goals drawn from the reachable free
 cells of the variant's own occupancy grid (inflated by ``env.goal_clearance``) together with their grid
 shortest-path lengths from the start (one distance field per variant). Goals are cell centres, so they
 lie on a ``grid_resolution`` lattice. ``env.start_yaw``, ``env.start_offset`` and ``env.goal_distance``
@@ -72,6 +73,8 @@ class StartBank:
     scan: jax.Array  # (N, B) noise-free ranges (m)
     goals: jax.Array  # (N, G, 2) m
     goal_path: jax.Array  # (N, G) grid shortest path start -> goal (m)
+    geom_xpos: jax.Array  # (N, ngeom, 3) m, every geom's position at the start (forward kinematics)
+    geom_xmat: jax.Array  # (N, ngeom, 3, 3) likewise its frame; both (N, 0, ...) where no step reads them
 
 
 @dataclass(frozen=True)
@@ -350,12 +353,13 @@ def host_bank(base: Layout | None, cfg: EnvConfig) -> HostBank:
 
 
 def start_scans(
-    scan_at: Callable[[jax.Array, jax.Array, jax.Array], jax.Array],
+    scan_at: Callable[[jax.Array, jax.Array, jax.Array], tuple[jax.Array, ...]],
     arrays: dict[str, np.ndarray],
     chunk: int = 256,
-) -> np.ndarray:
-    """Noise-free start scans (N, B) m: ``scan_at(qpos, mocap_pos, mocap_quat)`` of one variant (forward
-    kinematics, then the beams), vmapped in chunks of ``chunk`` (padded to one shape so it compiles once)."""
+) -> tuple[np.ndarray, ...]:
+    """Per-variant arrays of the starts, float32, leading axis N: ``scan_at(qpos, mocap_pos, mocap_quat)``
+    of one variant (forward kinematics, then the beams: the noise-free scan (B,) m and what else it
+    returns), vmapped in chunks of ``chunk`` (padded to one shape so it compiles once)."""
     fn = jax.jit(jax.vmap(scan_at))
     n = arrays["qpos"].shape[0]
     out = []
@@ -365,17 +369,29 @@ def start_scans(
         pad = chunk - q.shape[0]
         if pad and n > chunk:
             q, mp, mq = (np.concatenate([a, np.repeat(a[-1:], pad, 0)]) for a in (q, mp, mq))
-        out.append(np.asarray(fn(q, mp, mq))[: sl.stop - sl.start])
-    return np.asarray(jnp.asarray(np.concatenate(out), jnp.float32))
+        out.append([np.asarray(x)[: sl.stop - sl.start] for x in fn(q, mp, mq)])
+    return tuple(
+        np.asarray(jnp.asarray(np.concatenate(parts), jnp.float32)) for parts in zip(*out, strict=True)
+    )
 
 
 # --- cache ------------------------------------------------------------------------------------------------
 
 _NOT_BANK = frozenset({"num_envs", "max_steps", "lidar_noise", "bank_cache"})
 """EnvConfig fields that never change a bank (every other field is part of the key)."""
-_CODE = ("bank", "families", "layouts", "grid", "lidar", "mjcf", "robot", "navigation")
+_CODE = ("bank", "families", "layouts", "grid", "lidar", "planar", "mjcf", "robot", "navigation")
 """Modules of darcjax.env whose source is part of the key (with darcjax.config)."""
-ARRAYS = ("qpos", "obstacles", "mocap_pos", "mocap_quat", "scan", "goals", "goal_path")
+ARRAYS = (
+    "qpos",
+    "obstacles",
+    "mocap_pos",
+    "mocap_quat",
+    "scan",
+    "goals",
+    "goal_path",
+    "geom_xpos",
+    "geom_xmat",
+)
 
 
 def cache_dir() -> Path:

@@ -43,8 +43,26 @@ def scan(
     [min_range, max_range]. Uses ``data.geom_xpos`` / ``geom_xmat``: obstacle poses as of the last forward
     kinematics (they do not move within an episode)."""
     pnt = jnp.stack([pose[0], pose[1], jnp.asarray(height, pose.dtype)])
-    a = pose[2] + angles
-    vecs = jnp.stack([jnp.cos(a), jnp.sin(a), jnp.zeros_like(a)], axis=-1)
+    return cast(model, data, pnt, directions(pose[2], angles), robot_body, min_range, max_range)
+
+
+def directions(yaw: jax.Array, angles: jax.Array) -> jax.Array:
+    """(B, 3) unit beam directions in the horizontal plane: ``yaw + angles`` (B,) rad, z = 0."""
+    a = yaw + angles
+    return jnp.stack([jnp.cos(a), jnp.sin(a), jnp.zeros_like(a)], axis=-1)
+
+
+def cast(
+    model: mjx.Model,
+    data: mjx.Data,
+    pnt: jax.Array,
+    vecs: jax.Array,
+    robot_body: int,
+    min_range: float,
+    max_range: float,
+) -> jax.Array:
+    """``mjx.ray`` ranges (B,) m from ``pnt`` (3,) along ``vecs`` (B, 3), ignoring ``robot_body``; no hit
+    reads ``max_range``; clipped to [min_range, max_range]."""
     dist, _ = jax.vmap(lambda v: mjx.ray(model, data, pnt, v, bodyexclude=robot_body))(vecs)
     dist = jnp.where(dist < 0, max_range, dist)  # -1: no hit
     return jnp.clip(dist, min_range, max_range)
@@ -94,4 +112,4 @@ def clearance(
     return jnp.asarray(d, jnp.float32)
 
 
-__all__ = ["add_noise", "beam_angles", "clearance", "drop_beams", "scan"]
+__all__ = ["add_noise", "beam_angles", "cast", "clearance", "directions", "drop_beams", "scan"]

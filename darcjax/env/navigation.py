@@ -4,11 +4,14 @@ A reset draws a random variant of the start bank (:mod:`darcjax.env.bank`: obsta
 start scan, goal candidates with their shortest paths, all precomputed on the host) and a random goal of
 it, and adds fresh lidar noise: no second scan, no physics.
 
-The env reads ``data.qpos``, the mocap poses and the obstacles' ``geom_xpos`` / ``geom_xmat`` (for the
-beams), and those are always current: after a reset the new episode's, and the bank's scan serves its first
-observation. Other fields may be stale: under ``mjx`` dynamics the kinematic fields (xpos, geom_xpos of the
-robot, ...) describe the pose before the last physics step; under ``unicycle`` only ``qpos``, ``qvel``,
-``ctrl``, ``time`` and (with mocap obstacles) the kinematics are ever updated.
+The env reads ``data.qpos``, the mocap poses and (for ``env.lidar_backend: mjx`` beams) the obstacles'
+``geom_xpos`` / ``geom_xmat``, and those are always current: after a reset the new episode's, and the bank's
+scan serves its first observation. Other fields may be stale: under ``mjx`` dynamics the kinematic fields
+(xpos, geom_xpos of the robot, ...) describe the pose before the last physics step; under ``unicycle`` only
+``qpos``, ``qvel``, ``ctrl`` and ``time`` change in a step, and a reset sets ``geom_xpos`` / ``geom_xmat`` of
+every geom (the robot's at the start pose) from the bank where the ``mjx`` beams read mocap obstacles
+(obstacles move only at a reset, so no step runs forward kinematics); the bodies' kinematic fields (xpos,
+xmat, ...) are never updated. The ``planar`` backend reads the mocap poses alone.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from darcjax import config as config_lib
 from darcjax.config import PROCEDURAL_ARENAS, EnvConfig, RewardConfig
 from darcjax.env import bank as bank_lib
 from darcjax.env import grid as grid_lib
-from darcjax.env import layouts, lidar, mjcf, reward
+from darcjax.env import layouts, lidar, mjcf, planar, reward
 from darcjax.env import robot as robot_lib
 from darcjax.env.bank import PARK, StartBank, build_bank_arrays  # noqa: F401  (public names, kept here too)
 from darcjax.env.layouts import Box, Layout, LayoutError, Obstacle
@@ -114,6 +117,8 @@ class _Start:
     obstacles: jax.Array
     mocap_pos: jax.Array
     mocap_quat: jax.Array
+    geom_xpos: jax.Array
+    geom_xmat: jax.Array
     goal: jax.Array
     shortest: jax.Array
     obs: jax.Array
@@ -144,6 +149,8 @@ class NavEnv:
     data0: mjx.Data
     bank: StartBank
     xml: str
+    scene: planar.Scene
+    """What the ``planar`` beams see (:func:`darcjax.env.planar.scene_of` of the model)."""
 
     observation_size: int = 28
     action_size: int = 2
@@ -180,8 +187,20 @@ class NavEnv:
 
     # ---- pure pieces
     def scan(self, data: mjx.Data, pose: jax.Array) -> jax.Array:
-        """Noise-free ranges (B,) m from ``pose`` (x, y, yaw) against the obstacles in ``data``."""
+        """Noise-free ranges (B,) m from ``pose`` (x, y, yaw) against the obstacles in ``data`` (``mjx``: their
+        ``geom_xpos`` / ``geom_xmat``; ``planar``: the mocap poses), by ``env.lidar_backend``."""
         c = self.config
+        if c.lidar_backend == "planar":
+            return planar.scan(
+                self.scene,
+                data.mocap_pos,
+                data.mocap_quat,
+                pose,
+                jnp.asarray(self.beam_angles),
+                self.robot.radius,
+                c.lidar_min_range,
+                c.lidar_max_range,
+            )
         return lidar.scan(
             self.model,
             data,
@@ -259,16 +278,32 @@ class NavEnv:
         # An episode succeeds on entering the goal disc, so its shortest path (for SPL) ends at the disc:
         # the grid path to the goal's centre less the arrival radius.
         shortest = jnp.maximum(b.goal_path[v, g] - c.goal_radius, 0.0)
-        return _Start(v, b.qpos[v], b.obstacles[v], b.mocap_pos[v], b.mocap_quat[v], goal, shortest, obs)
+        return _Start(
+            v,
+            b.qpos[v],
+            b.obstacles[v],
+            b.mocap_pos[v],
+            b.mocap_quat[v],
+            b.geom_xpos[v],
+            b.geom_xmat[v],
+            goal,
+            shortest,
+            obs,
+        )
 
     @staticmethod
     def _place(data: mjx.Data, s: _Start, done: jax.Array) -> mjx.Data:
-        """``data`` with the robot and obstacles moved to start ``s`` where ``done`` (only the fields a
-        physics step reads; the obstacles' geoms follow in the next physics step's kinematics)."""
+        """``data`` with the robot and obstacles moved to start ``s`` where ``done``: the fields a physics step
+        reads, and the geoms' poses where the bank holds them (else the obstacles' geoms follow in the next
+        ``mjx.step``'s kinematics, or are not read)."""
 
         def pick(new: jax.Array, old: jax.Array) -> jax.Array:
             return jnp.where(done, new.astype(old.dtype), old)
 
+        if s.geom_xpos.shape[0]:
+            data = data.replace(
+                geom_xpos=pick(s.geom_xpos, data.geom_xpos), geom_xmat=pick(s.geom_xmat, data.geom_xmat)
+            )
         return data.replace(
             qpos=pick(s.qpos, data.qpos),
             qvel=pick(jnp.zeros_like(data.qvel), data.qvel),
@@ -287,7 +322,7 @@ class NavEnv:
         ``env.base_dynamics`` ``mjx`` runs ``mjx.step``; ``unicycle`` writes out the update ``mjx.step``
         makes for this base when nothing touches it (the dead-beat servo of mjcf.py: velocity = target,
         then semi-implicit Euler, position += h velocity). Only ``qpos``, ``qvel``, ``ctrl`` and ``time``
-        change then, plus forward kinematics where mocap obstacles exist (the beams read their geoms)."""
+        change then: the obstacles move only at a reset, which sets their geoms' poses from the bank."""
         h = self.config.control_dt / self.config.substeps
         unicycle = self.config.base_dynamics == "unicycle"
 
@@ -299,10 +334,7 @@ class NavEnv:
                 return d.replace(ctrl=ctrl, qvel=ctrl, qpos=d.qpos + h * ctrl, time=d.time + h)
             return mjx.step(self.model, d.replace(ctrl=ctrl))
 
-        data = jax.lax.fori_loop(0, self.config.substeps, substep, data)
-        if unicycle and self.model.nmocap:
-            data = mjx.kinematics(self.model, data)
-        return data
+        return jax.lax.fori_loop(0, self.config.substeps, substep, data)
 
     # ---- API
     def reset(self, key: jax.Array) -> EnvState:
@@ -501,7 +533,13 @@ def build(base: Layout | None, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
     model = mjx.put_model(mj_model)
     data0 = mjx.put_data(mj_model, mj_data)
 
+    # The unicycle base runs no kinematics, so the mjx beams read mocap obstacles' geoms as a reset set them.
+    geoms_in_bank = cfg.base_dynamics == "unicycle" and cfg.lidar_backend == "mjx" and mj_model.nmocap > 0
+    n = arrays["qpos"].shape[0]
+    empty = {"geom_xpos": np.zeros((n, 0, 3), np.float32), "geom_xmat": np.zeros((n, 0, 3, 3), np.float32)}
+
     def bank_of(arrs: dict[str, np.ndarray]) -> StartBank:
+        arrs = {**empty, **arrs}
         return StartBank(**{k: jnp.asarray(arrs.get(k, np.zeros((0,), np.float32))) for k in bank_lib.ARRAYS})
 
     env_obj = NavEnv(
@@ -516,16 +554,25 @@ def build(base: Layout | None, cfg: EnvConfig, rc: RewardConfig) -> NavEnv:
         data0=data0,
         bank=bank_of(arrays),
         xml=xml,
+        scene=planar.scene_of(
+            mj_model, mj_data, mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_BODY, mjcf.ROBOT_BODY)
+        ),
         observation_size=observation_size(cfg),
     )
     if not cached:
 
-        def scan_at(qpos: jax.Array, mocap_pos: jax.Array, mocap_quat: jax.Array) -> jax.Array:
+        def scan_at(qpos: jax.Array, mocap_pos: jax.Array, mocap_quat: jax.Array) -> tuple[jax.Array, ...]:
             d = env_obj.data0.replace(qpos=qpos, mocap_pos=mocap_pos, mocap_quat=mocap_quat)
             d = mjx.kinematics(env_obj.model, d)
-            return env_obj.scan(d, qpos)
+            return (
+                (env_obj.scan(d, qpos), d.geom_xpos, d.geom_xmat)
+                if geoms_in_bank
+                else (env_obj.scan(d, qpos),)
+            )
 
-        arrays["scan"] = bank_lib.start_scans(scan_at, arrays)
+        arrays.update(
+            zip(("scan", "geom_xpos", "geom_xmat"), bank_lib.start_scans(scan_at, arrays), strict=False)
+        )
         if path is not None:
             bank_lib.save(path, key, replace(host, arrays=arrays))
     return replace(env_obj, bank=bank_of(arrays))
