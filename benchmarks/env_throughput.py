@@ -10,7 +10,8 @@ a scan of the same length; ``physics_only`` runs the env's physics (``NavEnv.phy
 base updates per control period, by ``env.base_dynamics``) on random (v, w) commands, so the full step's
 cost splits into physics, beams and the rest.
 ``--set FIELD=VALUE`` (repeatable, values read as YAML) sets any other env field, e.g. the domain
-randomisation: ``--set beam_dropout=0.05 --set control_latency=1 --set wheel_speed_scale=[0.8,1.2]``.
+randomisation: ``--set beam_dropout=0.05 --set control_latency=1 --set wheel_speed_scale=[0.8,1.2]``, or the
+planar beams: ``--set lidar_backend=planar``.
 ``--compile-workers N`` compiles every batch size's three programs first, N at a time in threads, then times
 them one after another (all batch sizes' states then stay in memory; see ``_compile.py``).
 """
@@ -103,6 +104,7 @@ def measure(env: NavEnv, arena: str, num_envs: int, steps: int, compiled: list[t
         "beams_only_steps_per_s": num_envs * steps / t_beams,
         "physics_only_steps_per_s": num_envs * steps / t_physics,
         "beams": env.config.lidar_beams,
+        "lidar_backend": env.config.lidar_backend,
         "substeps": env.config.substeps,
         "contacts": env.config.contacts,
         "base_dynamics": env.config.base_dynamics,

@@ -18,6 +18,7 @@ env:
     corridor_2m: 0.15
   mix_layouts: 4096
   mix_jitter: 0.3
+  lidar_backend: planar  # the beams solved in the lidar plane: mjx.ray's ranges to float32 rounding, 3.5-4.6x the mix's env steps/s on a CPU
 agent:
   batch_size: 1024  # to be tuned on a GPU
   actor_lr: 1.0e-4  # to be tuned on a GPU

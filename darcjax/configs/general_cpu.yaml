@@ -3,6 +3,7 @@
 # (the test suite runs it); it does not train a useful policy.
 base: general.yaml
 env:
+  lidar_backend: planar  # as general.yaml (inherited; stated here too)
   num_envs: 8
   mix_layouts: 32
   heldout_layouts: 8
