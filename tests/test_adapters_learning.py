@@ -133,8 +133,10 @@ def first_episodes(venv, policy, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.slow
 def test_sb3_td3_beats_random():
-    """Measured on this setting (seeds 0, 1, 2; 10,000 env steps, one gradient step each): see the report
-    in the commit that set the margins."""
+    """Measured on this setting with seed 0 only (10,000 env steps, one gradient step each after 1,000;
+    about 120 s of CPU on a loaded 2-core CPU, training 126 s of it wall): greedy success 0.92 against
+    random's 0.03 on 64 tasks, paired return gain 1677 (standard error 58). Other seeds are not measured,
+    so the margins are the PPO test's: a gain of 300 (a fifth of the measured one) and 4 standard errors."""
     pytest.importorskip("stable_baselines3")
     gymnasium = pytest.importorskip("gymnasium")
     import torch
