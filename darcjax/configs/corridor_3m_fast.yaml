@@ -1,6 +1,7 @@
 # corridor_3m.yaml sized for wall-clock speed on one GPU: DARC and the excellent-experience mix as in the
-# faithful config, with more environments, larger batches and fewer updates per step. Candidate settings,
-# measured in docs/results.md ("The fast config").
+# faithful config, with 4x the environments, 4x the batch and 2 instead of 8 updates per step.
+# NOT YET MEASURED: a starting point for the GPU sweep of docs/benchmarks.md, not a tuned config; whether
+# it learns corridor_3m, and how fast, is unknown. Use corridor_3m.yaml for results.
 env:
   arena: corridor_3m
   robot: waffle
