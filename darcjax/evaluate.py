@@ -32,83 +32,26 @@ import jax
 import numpy as np
 import yaml
 
-from darcjax import cli, compile_cache
-from darcjax.checkpoints import CheckpointError, Checkpoints
+from darcjax import cli, compile_cache, memory
 from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.env.families import HELDOUT_SUITE
-from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
+from darcjax.evaluation import (
+    PERTURBATIONS,
+    Outcomes,
+    evaluate_agent,
+    make_evaluator,
+    over_seeds,
+    summarize,
+    summarize_per_seed,
+)
+from darcjax.run_folder import (  # noqa: F401 - load_agent and source_name importable from here as before
+    load_agent,
+    load_checkpoint,
+    source_name,
+)
 
 SUITES = {"heldout": tuple(HELDOUT_SUITE)}
 """Named groups of arenas ``--suite`` evaluates on."""
-
-
-def load_checkpoint(
-    run_dir: str | Path, which: str = "best", log: Callable[[str], None] = print
-) -> tuple[Config, int, Any, int, str]:
-    """(config, seeds, agent state with a leading seed axis, env step, source) of a run's ``best`` or
-    ``last`` checkpoint, or of the full checkpoint at a given env step (``which`` an env-step number).
-
-    ``source`` names what was loaded: ``best``, ``last``, or the step number as given. ``best`` of a run that
-    saved none (it stopped before its first evaluation) falls back to the last checkpoint: ``source`` is then
-    ``last`` and ``log`` says so.
-    """
-    from darcjax.algo import make_agent
-    from darcjax.env.navigation import observation_size
-    from darcjax.train import read_run
-
-    run_dir = Path(run_dir)
-    cfg, seeds = read_run(run_dir)
-    agent = make_agent(cfg.agent, observation_size(cfg.env), 2)
-    template = jax.vmap(agent.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
-    ck = Checkpoints(run_dir, cfg.train.keep_checkpoints, read_only=True)  # reading writes nothing
-    try:
-        step = None if which in ("best", "last") else int(which)
-        if step is not None and step not in ck.steps():
-            raise FileNotFoundError(f"{run_dir} has no checkpoint at env step {step}; it has {ck.steps()}")
-        if which != "best" and not ck.steps():
-            raise FileNotFoundError(f"{run_dir} has no checkpoint yet (nothing in checkpoints/)")
-        best = which == "best" and ck.best() is not None
-        try:
-            state, meta = ck.restore_agent(template, step, best=best, log=log)
-        except CheckpointError as e:
-            failed = step if step is not None else None if best else ck.latest()
-            others = [s for s in ck.steps() if s != failed]
-            raise CheckpointError(
-                f"{e}; not loaded"
-                + (
-                    f" (the run's other checkpoints: --checkpoint {', '.join(map(str, others))})"
-                    if others
-                    else ""
-                )
-            ) from None
-        except (ValueError, TypeError, KeyError) as e:  # orbax: the agent's shapes differ from the config's
-            raise CheckpointError(
-                f"{run_dir}: the {source_name(which)} checkpoint does not fit the run's config.yaml "
-                f"({str(e).splitlines()[0][:200]})"
-            ) from None
-        env_steps = int(meta["env_steps"])
-        source = "best" if best else "last" if step is None else which
-        if which == "best" and not best:
-            log(
-                f"note: {run_dir} has no best checkpoint (nothing in best/); loaded the last checkpoint "
-                f"instead, at env step {env_steps}"
-            )
-        return cfg, seeds, state, env_steps, source
-    finally:
-        ck.close()
-
-
-def source_name(which: str) -> str:
-    return which if which in ("best", "last") else f"env step {which}"
-
-
-def load_agent(
-    run_dir: str | Path, which: str = "best", log: Callable[[str], None] = print
-) -> tuple[Config, int, Any, int]:
-    """(config, seeds, agent state with a leading seed axis, env step) of a run's ``best`` or ``last``
-    checkpoint, or of the full checkpoint at a given env step: :func:`load_checkpoint` without the source
-    (a fallback from ``best`` to ``last`` is still logged)."""
-    return load_checkpoint(run_dir, which, log)[:4]
 
 
 def evaluate_run(
@@ -156,16 +99,12 @@ def _evaluate_loaded(
 ) -> tuple[dict, Outcomes, Config, Any]:
     """Evaluate a checkpoint already loaded (:func:`load_checkpoint`'s tuple) on ``arena``, with ``perturb``
     on the evaluation env; see :func:`_evaluate`."""
-    from darcjax import memory
-    from darcjax.train import evaluate_agent
-    from darcjax.trainer import make_evaluator
-
     cfg, seeds, agent_state, step, source = loaded
     arena = arena or cfg.train.eval_arena or cfg.env.arena
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
     ev = make_evaluator(cfg, perturb)
-    fn = jax.jit(jax.vmap(ev.evaluate, in_axes=(0, 0, None)))
+    fn = over_seeds(ev.evaluate)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     need = memory.evaluation_need(ev.eval_env, fn, agent_state, keys, envs, episodes)
     memory.check(need, "lower --episodes (or evaluate in several commands)")
@@ -279,8 +218,6 @@ def _report(title: str, result: dict, table: str, json_path: str | None) -> None
 
 
 def main(argv: list[str] | None = None) -> int:
-    from darcjax.trainer import PERTURBATIONS
-
     p = cli.Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
     where = p.add_mutually_exclusive_group()

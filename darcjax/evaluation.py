@@ -1,18 +1,53 @@
 """Greedy evaluation: one episode in each of a batch of environments, no noise, the acting rule alone.
 
-The pure part (:func:`make_rollout`) runs inside jit; :func:`summarize` turns its per-episode outcomes into the
-paper's protocol figures on the host.
+Everything that evaluates an agent, for training (:mod:`darcjax.train`, :mod:`darcjax.ppo_train`) and for
+``python -m darcjax.evaluate`` alike:
+
+- the evaluation env (:func:`make_eval_env`: the config's env without noise, jitter or randomisation, plus
+  any :data:`PERTURBATIONS`) and :func:`make_evaluator`, its agent and rollout without a training env or
+  pools;
+- the pure rollout (:func:`make_rollout`, inside jit) and its per-episode record (:func:`empty_record`,
+  :func:`update_record`, which the planner's recording rollout shares);
+- on the host: :func:`evaluate_agent` (rounds of ``train.eval_envs`` episodes per seed), the training
+  runs' evaluation keys (:func:`eval_key`), and :func:`summarize`, the paper's protocol figures.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
+
+from darcjax import env as envlib
+from darcjax.algo import make_agent
+from darcjax.config import Config, ConfigError, EnvConfig
+from darcjax.env.families import HELDOUT_SUITE
+
+EVAL_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "mean_return")
+"""The :func:`summarize` figures a training run logs in metrics.csv, each as ``eval_<name>``."""
+
+PER_EPISODE = ("success", "collision", "timeout", "episode_return", "length", "path_length", "shortest_path")
+"""The :class:`Outcomes` fields with one value per episode (the others describe the traced episodes)."""
+
+PERTURBATIONS: dict[str, str] = {
+    "lidar_noise": "lidar_noise",
+    "beam_dropout": "beam_dropout",
+    "latency": "control_latency",
+    "wheel_speed_scale": "wheel_speed_scale",
+    "acceleration_scale": "acceleration_scale",
+    "robot": "robot",
+}
+"""What ``python -m darcjax.evaluate --perturb NAME=VALUE`` may change in the evaluation env: NAME -> the
+:class:`~darcjax.config.EnvConfig` field it sets."""
+
+RANDOMISATION = ("beam_dropout", "wheel_speed_scale", "acceleration_scale", "control_latency")
+"""The env's domain-randomisation fields, beside ``lidar_noise``; their defaults are off."""
 
 
 @struct.dataclass
@@ -155,3 +190,101 @@ def summarize_per_seed(outcomes: Outcomes) -> list[dict[str, float]]:
     """:func:`summarize` for each seed of outcomes with a leading seed axis."""
     seeds = np.asarray(outcomes.success).shape[0]
     return [summarize(jax.tree.map(lambda x, i=i: np.asarray(x)[i], outcomes)) for i in range(seeds)]
+
+
+# --- the evaluation env and the evaluator -------------------------------------------------------------------
+
+
+def evaluation_env_fields(perturb: Mapping[str, object] | None = None) -> dict[str, object]:
+    """EnvConfig fields the evaluation env overrides: the paper's noise-free protocol (no range noise, no
+    obstacle jitter, every randomisation field at its off default), then ``perturb`` (names of
+    :data:`PERTURBATIONS`) on top. Raises ConfigError on another name; values are validated when the env is
+    built."""
+    fields: dict[str, object] = {"lidar_noise": 0.0, "obstacle_jitter": 0.0}
+    fields.update({name: EnvConfig.model_fields[name].default for name in RANDOMISATION})
+    for name, value in (perturb or {}).items():
+        if name not in PERTURBATIONS:
+            raise ConfigError(f"unknown perturbation {name!r}; allowed: {', '.join(PERTURBATIONS)}")
+        fields[PERTURBATIONS[name]] = value
+    return fields
+
+
+def make_eval_env(config: Config, arena: str, perturb: Mapping[str, object] | None = None) -> Any:
+    """The env greedy evaluations run in: the config's env on ``arena`` with :func:`evaluation_env_fields`
+    (no lidar noise, obstacle jitter or randomisation, then ``perturb``), and the least settings a held-out
+    set needs (:data:`darcjax.env.families.HELDOUT_SUITE`)."""
+    ec = config.env
+    need = {k: max(v, getattr(ec, k)) for k, v in HELDOUT_SUITE.get(arena, {}).items()}
+    return envlib.make(arena, ec, config.reward, **{**evaluation_env_fields(perturb), **need})
+
+
+@dataclass(frozen=True)
+class Evaluator:
+    """Greedy evaluation alone (no training env, no pools): ``evaluate(agent_state, key, first) -> Outcomes``
+    on ``eval_env``, ``train.eval_envs`` episodes at a time (see :func:`make_evaluator`)."""
+
+    config: Config
+    eval_env: Any
+    agent: Any
+    evaluate: Callable[[Any, jax.Array, Any], Outcomes]
+
+
+def make_evaluator(config: Config, perturb: Mapping[str, object] | None = None) -> Evaluator:
+    """The evaluation of ``config``: its agent on ``train.eval_arena`` (default: the training arena),
+    :func:`make_eval_env` with ``perturb`` on top; on a procedural bank the episodes sweep its layouts in
+    order."""
+    eval_env = make_eval_env(config, config.train.eval_arena or config.env.arena, perturb)
+    agent = make_agent(config.agent, eval_env.observation_size, eval_env.action_size)
+    rollout = make_rollout(eval_env, agent, config.train.eval_envs, sweep=eval_env.procedural)
+    return Evaluator(config, eval_env, agent, rollout)
+
+
+def over_seeds(
+    evaluate: Callable[[Any, jax.Array, Any], Outcomes],
+) -> Callable[[Any, jax.Array, Any], Outcomes]:
+    """``evaluate(agent_state, key, first)`` vmapped over a leading seed axis of the agent state and the key
+    (``first`` shared) and jitted: what :func:`evaluate_agent` takes."""
+    return jax.jit(jax.vmap(evaluate, in_axes=(0, 0, None)))
+
+
+# --- on the host --------------------------------------------------------------------------------------------
+
+
+def evaluate_agent(ev: Any, evaluate_fn: Any, agent_state: Any, key: jax.Array, episodes: int) -> Outcomes:
+    """Greedy outcomes of ``episodes`` episodes per seed, in rounds of ``ev.config.train.eval_envs``
+    environments (``ev`` an :class:`Evaluator` or a :class:`~darcjax.trainer.Trainer`): per-episode fields
+    (seeds, episodes); the traced trajectories and goals are the first round's.
+    ``agent_state`` and ``key`` have a leading seed axis; ``evaluate_fn(agent_state, keys, first)`` (see
+    :func:`over_seeds`) gets each round's first episode index (round r: r * eval_envs), so on a procedural
+    bank the episodes run on its layouts in order."""
+    n_envs = ev.config.train.eval_envs
+    rounds = math.ceil(episodes / n_envs)
+    outs = []
+    for r in range(rounds):
+        keys = jax.vmap(lambda k, r=r: jax.random.fold_in(k, r))(key)
+        outs.append(jax.device_get(evaluate_fn(agent_state, keys, np.int32(r * n_envs))))
+    joined = {f: np.concatenate([getattr(o, f) for o in outs], axis=1)[:, :episodes] for f in PER_EPISODE}
+    return outs[0].replace(**joined)
+
+
+def eval_key(seed: int, env_steps: int, seeds: int) -> jax.Array:
+    """(seeds, 2) keys of a training run's evaluation at ``env_steps``: seed ``seed + i`` evaluates on the
+    tasks a one-seed run of that seed would."""
+
+    def one(s: jax.Array) -> jax.Array:
+        return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(s), 0x5EED), env_steps)
+
+    return jax.vmap(one)(seed + np.arange(seeds))
+
+
+def summarize_seeds(outcomes: Outcomes) -> dict:
+    """:func:`summarize` over all seeds, with each seed's own under ``per_seed``."""
+    return {**summarize(outcomes), "per_seed": summarize_per_seed(outcomes)}
+
+
+def eval_row(summary: dict | None, seed_index: int) -> dict[str, float]:
+    """The ``eval_*`` columns of seed ``seed_index``'s metrics row: its figures in ``summary``
+    (:func:`summarize_seeds`), or NaN when ``summary`` is None (no evaluation at that row)."""
+    return {
+        f"eval_{k}": (summary["per_seed"][seed_index][k] if summary else float("nan")) for k in EVAL_COLUMNS
+    }

@@ -254,7 +254,7 @@ def export_run(
     force: bool = False,
 ) -> PolicySpec:
     """Export seed ``seed`` of a run's ``best`` / ``last`` / env-step checkpoint; see :func:`export_agent`."""
-    from darcjax.evaluate import load_checkpoint
+    from darcjax.run_folder import load_checkpoint
 
     run_dir = Path(run_dir)
     cfg, seeds, state, env_steps, loaded = load_checkpoint(run_dir, checkpoint)
@@ -303,7 +303,7 @@ def sim_env(spec: PolicySpec, arena: str | None = None, **overrides: Any) -> Any
     :func:`darcjax.trainer.evaluation_env_fields`) on ``arena``; ``overrides`` are EnvConfig fields on top."""
     from darcjax import config as cfglib
     from darcjax import env as envlib
-    from darcjax.trainer import evaluation_env_fields
+    from darcjax.evaluation import evaluation_env_fields
 
     cfg = cfglib.from_dict(spec.training, source="from policy.json")
     arena = arena or cfg.env.arena

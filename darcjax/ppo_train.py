@@ -5,7 +5,7 @@ The folder is the one :func:`darcjax.train.run` writes (``config.yaml``, ``run.j
 TensorBoard under ``tb/``, ``checkpoints/`` and ``best/``, ``eval.json``), so ``darcjax.evaluate`` and
 ``darcjax.compare`` read it as any other run. At each of Brax's epochs (``train.eval_every`` env steps,
 rounded to whole PPO updates) the policy's greedy action (tanh of the Gaussian's mean) is evaluated with
-darcjax's own protocol (:func:`darcjax.train.evaluate_agent`, the same keys as a DARC run at that step) and
+darcjax's own protocol (:func:`darcjax.evaluation.evaluate_agent`, the same keys as a DARC run at that step) and
 one row per seed is logged: env_steps, seed, wall_s (training and evaluation, Brax's compile included),
 env_steps_per_s, eval_wall_s, Brax's loss figures (``ppo_*``) and the ``eval_*`` columns. Seeds train one
 after another. Checkpoints (the last parameters, and each seed's best by greedy success, with a leading seed
@@ -14,7 +14,6 @@ axis) are written when every seed is done; a PPO run does not resume.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path
@@ -23,11 +22,18 @@ from typing import Any
 import jax
 import numpy as np
 
-from darcjax import __version__
-from darcjax import config as cfglib
 from darcjax.checkpoints import Checkpoints
 from darcjax.config import Config
-from darcjax.evaluation import summarize, summarize_per_seed
+from darcjax.evaluation import (
+    EVAL_COLUMNS,
+    eval_key,
+    evaluate_agent,
+    make_evaluator,
+    over_seeds,
+    summarize,
+    summarize_seeds,
+)
+from darcjax.run_folder import ResumeError, RunResult, start_folder, write_eval
 from darcjax.runlog import RunLog
 
 
@@ -57,8 +63,6 @@ def run(
 
     from darcjax.algo import ppo as ppo_algo
     from darcjax.env.adapters.brax import NavBraxEnv, jax_compat
-    from darcjax.train import EVAL_COLUMNS, ResumeError, RunResult, _eval_key, evaluate_agent
-    from darcjax.trainer import make_evaluator
 
     if resume:
         raise ResumeError(
@@ -68,10 +72,8 @@ def run(
     tc, pc = config.train, config.ppo
     ev = make_evaluator(config)
     env = NavBraxEnv(config.env.arena, config.env, config.reward)
-    evaluate_fn = jax.jit(jax.vmap(ev.evaluate, in_axes=(0, 0, None)))
-    run_dir.mkdir(parents=True, exist_ok=False)
-    cfglib.dump(config, run_dir / "config.yaml")
-    (run_dir / "run.json").write_text(json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1))
+    evaluate_fn = over_seeds(ev.evaluate)
+    start_folder(run_dir, config, seeds)
     runlog = RunLog(run_dir)
     rows_out: list[dict] = []
     last, best = [], []
@@ -88,7 +90,7 @@ def run(
                 return
             t_eval = time.perf_counter()
             agent_state = jax.tree.map(lambda x: np.asarray(x)[None], params)
-            out = evaluate_agent(ev, evaluate_fn, agent_state, _eval_key(seed, step, 1), tc.eval_episodes)
+            out = evaluate_agent(ev, evaluate_fn, agent_state, eval_key(seed, step, 1), tc.eval_episodes)
             seen["eval_s"] += time.perf_counter() - t_eval
             seen["summary"] = summary = summarize(out)
             seen["last"] = (params, step)
@@ -146,10 +148,9 @@ def run(
     env_steps = max(step for _, step in last)
     ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
     stacked_last = _stack([p for p, _ in last])
-    keys = _eval_key(tc.seed, env_steps, seeds)
+    keys = eval_key(tc.seed, env_steps, seeds)
     out = evaluate_agent(ev, evaluate_fn, stacked_last, keys, tc.eval_episodes)
-    final = summarize(out)
-    final["per_seed"] = summarize_per_seed(out)
+    final = summarize_seeds(out)
     meta = {"env_steps": env_steps, "chunk": 0, "best_success": max(b[0] for b in best), "seeds": seeds}
     meta.update(wall_s=round(train_s, 3), pools_included=False, algo="ppo")
     ckpt.save(env_steps, {"agent": stacked_last}, meta)
@@ -160,9 +161,7 @@ def run(
         "per_seed_env_steps": [b[2] for b in best],
     }
     ckpt.save_best(best_step, _stack([b[1] for b in best]), best_meta)
-    (run_dir / "eval.json").write_text(
-        json.dumps({"final": {"env_steps": env_steps, **final}, "best": best_meta}, indent=1)
-    )
+    write_eval(run_dir, env_steps, final, best_meta)
     log(
         f"done: {env_steps} env steps in {train_s:.1f} s (Brax's compile included); final greedy success "
         f"{final['success_rate']:.3f} on {final['episodes']} episodes"

@@ -13,14 +13,11 @@ starts it over).
 
 from __future__ import annotations
 
-import json
-import math
-import shutil
 import signal
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,11 +27,31 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from darcjax import __version__, cli, compile_cache, demonstrations, memory, parallel
 from darcjax import config as cfglib
+from darcjax.algo import pools as poolslib
 from darcjax.checkpoints import CheckpointError, Checkpoints
 from darcjax.config import Config, ConfigError
 from darcjax.env.layouts import LayoutError
-from darcjax.evaluation import Outcomes, summarize, summarize_per_seed
-from darcjax.runlog import MetricsError, RunLog, check_metrics
+from darcjax.evaluation import (  # noqa: F401 - EVAL_COLUMNS importable from here as before
+    EVAL_COLUMNS,
+    eval_key,
+    eval_row,
+    evaluate_agent,
+    over_seeds,
+    summarize_seeds,
+)
+from darcjax.run_folder import (  # noqa: F401 - read_run and RunResult importable from here as before
+    CheckpointMeta,
+    ResumeError,
+    RunResult,
+    check_saved,
+    checkpoint_tree,
+    clear_attempt,
+    latest_checkpoint,
+    read_run,
+    start_folder,
+    write_eval,
+)
+from darcjax.runlog import RunLog
 from darcjax.trainer import (
     Trainer,
     finite,
@@ -45,26 +62,9 @@ from darcjax.trainer import (
     stored_transitions,
 )
 
-EVAL_COLUMNS = ("success_rate", "collision_rate", "timeout_rate", "mean_path_length_m", "spl", "mean_return")
-
-
-class ResumeError(RuntimeError):
-    """A checkpoint that cannot be restored into the current train state."""
-
 
 class NonFiniteError(RuntimeError):
     """Training produced a non-finite loss or parameter."""
-
-
-@dataclass
-class RunResult:
-    run_dir: Path
-    final: dict
-    best: dict | None
-    rows: list[dict] = field(default_factory=list)
-    compile_s: float = 0.0
-    train_s: float = 0.0
-    interrupted: bool = False
 
 
 @dataclass
@@ -95,7 +95,7 @@ def compiled(tr: Trainer) -> _Compiled:
         init=jax.jit(jax.vmap(tr.init)),
         warmup=jax.jit(jax.vmap(tr.warmup)),
         chunk=jax.jit(jax.vmap(tr.chunk, in_axes=(0, None))),
-        evaluate=jax.jit(jax.vmap(tr.evaluate, in_axes=(0, 0, None))),
+        evaluate=over_seeds(tr.evaluate),
         check=jax.jit(check),
         trainer=tr,
     )
@@ -190,49 +190,6 @@ def compile_programs(fns: _Compiled, keys: jax.Array, seeds: int) -> Programs:
     return Programs(**done, chunk=chunk, check=check, compile_s=time.perf_counter() - t0)
 
 
-def _checkpoint_tree(state: Any, with_pools: bool) -> dict:
-    tree = {"agent": state.agent, "env": state.env, "key": state.key, "env_steps": state.env_steps}
-    if with_pools:
-        tree["pools"] = state.pools
-    return tree
-
-
-def evaluate_agent(
-    tr: Trainer, evaluate_fn: Any, agent_state: Any, key: jax.Array, episodes: int
-) -> Outcomes:
-    """Greedy outcomes of ``episodes`` episodes per seed, in rounds of ``train.eval_envs`` environments:
-    per-episode fields (seeds, episodes); the traced trajectories and goals are the first round's.
-    ``agent_state`` and ``key`` have a leading seed axis; ``evaluate_fn(agent_state, keys, first)`` (see
-    :func:`compiled`) gets each round's first episode index (round r: r * eval_envs), so on a procedural bank
-    the episodes run on its layouts in order."""
-    n_envs = tr.config.train.eval_envs
-    rounds = math.ceil(episodes / n_envs)
-    outs = []
-    for r in range(rounds):
-        keys = jax.vmap(lambda k, r=r: jax.random.fold_in(k, r))(key)
-        outs.append(jax.device_get(evaluate_fn(agent_state, keys, np.int32(r * n_envs))))
-    per_episode = (
-        "success",
-        "collision",
-        "timeout",
-        "episode_return",
-        "length",
-        "path_length",
-        "shortest_path",
-    )
-    joined = {f: np.concatenate([getattr(o, f) for o in outs], axis=1)[:, :episodes] for f in per_episode}
-    return outs[0].replace(**joined)
-
-
-def _eval_key(seed: int, env_steps: int, seeds: int) -> jax.Array:
-    """(seeds, 2) evaluation keys: seed ``seed + i`` evaluates on the tasks a one-seed run of that seed would."""
-
-    def one(s: jax.Array) -> jax.Array:
-        return jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(s), 0x5EED), env_steps)
-
-    return jax.vmap(one)(seed + np.arange(seeds))
-
-
 def run(
     config: Config,
     run_dir: str | Path,
@@ -258,24 +215,18 @@ def run(
     run_dir = Path(run_dir)
     tc = config.train
     if resume:
-        _check_saved(run_dir, config, seeds)
+        check_saved(run_dir, config, seeds)
     demos = None
     if config.pools.demonstrations:
         demos = demonstrations.load_for_config(config.pools.demonstrations, config, log)
     tr = make_trainer(config, demos)
     fns = compiled(tr)
-    from darcjax.algo import pools as poolslib
-
     poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
     keys = seed_keys(tc.seed, seeds)
     jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
     _check_run_memory(tr, fns, keys, seeds)
     if not resume:
-        run_dir.mkdir(parents=True, exist_ok=False)
-        cfglib.dump(config, run_dir / "config.yaml")
-        (run_dir / "run.json").write_text(
-            json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1)
-        )
+        start_folder(run_dir, config, seeds)
 
     pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
     log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
@@ -298,11 +249,11 @@ def run(
     if not with_pools:
         log(f"pools ({pool_mb:.0f} MB) exceed train.checkpoint_pools_max_mb; checkpoints leave them out")
 
-    if resume and _latest_checkpoint(run_dir, tc.keep_checkpoints) is None:
+    if resume and latest_checkpoint(run_dir, tc.keep_checkpoints) is None:
         # Stopped before its first checkpoint (during the compile, say): nothing to continue, so the
         # earlier attempt's log, events and best policy go and the run begins again from its config.
         log(f"{run_dir} has no checkpoint yet: starting it from the beginning with its saved config")
-        _clear_attempt(run_dir)
+        clear_attempt(run_dir)
         resume = False
     ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
 
@@ -323,9 +274,7 @@ def run(
     last_eval = last_ckpt = 0
     if resume:
         try:  # the newest checkpoint that passes its checksums (a damaged newer one is removed, and said so)
-            tree, meta, step = ckpt.restore_newest(
-                lambda m: _checkpoint_tree(state, m["pools_included"]), log
-            )
+            tree, meta, step = ckpt.restore_newest(lambda m: checkpoint_tree(state, m["pools_included"]), log)
         except CheckpointError as e:
             raise ResumeError(f"{e}; nothing to resume from") from None
         except (ValueError, TypeError, KeyError) as e:  # orbax: shapes or structure differ
@@ -400,17 +349,16 @@ def run(
             "last_eval": last_eval,
             "last_ckpt": last_ckpt,
         }
-        ckpt.save(step_no, _checkpoint_tree(state, with_pools), meta)
+        ckpt.save(step_no, checkpoint_tree(state, with_pools), meta)
 
     def evaluate_now(agent_state: Any, step_no: int) -> dict:
         nonlocal best_success, eval_spent
         t_eval = time.perf_counter()
         out = evaluate_agent(
-            tr, evaluate_fn, agent_state, _eval_key(tc.seed, step_no, seeds), tc.eval_episodes
+            tr, evaluate_fn, agent_state, eval_key(tc.seed, step_no, seeds), tc.eval_episodes
         )
         eval_spent += time.perf_counter() - t_eval
-        summary = summarize(out)
-        summary["per_seed"] = summarize_per_seed(out)
+        summary = summarize_seeds(out)
         if summary["success_rate"] > best_success:
             # Saved before the score is raised: a Ctrl-C in the write leaves the score the saved policy's.
             ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **summary})
@@ -460,12 +408,7 @@ def run(
             if chunk_index + 1 == total_chunks or (tc.eval_every and trained - last_eval >= tc.eval_every):
                 summary = evaluate_now(new_state.agent, steps_now)
             for i, r in enumerate(rows):  # every row has the eval columns, NaN between evaluations
-                r.update(
-                    {
-                        f"eval_{k}": (summary["per_seed"][i][k] if summary else float("nan"))
-                        for k in EVAL_COLUMNS
-                    }
-                )
+                r.update(eval_row(summary, i))
             runlog.write(rows)
             ckpt_due = bool(
                 tc.checkpoint_every
@@ -518,9 +461,7 @@ def run(
     save(env_steps)
     best_step = ckpt.best()
     best = ckpt.meta(best_step, best=True) if best_step is not None else None
-    (run_dir / "eval.json").write_text(
-        json.dumps({"final": {"env_steps": env_steps, **final}, "best": best}, indent=1)
-    )
+    write_eval(run_dir, env_steps, final, best)
     log(
         f"done: {env_steps} env steps, train {train_s:.1f} s + compile {compile_s:.1f} s; final greedy success "
         f"{final['success_rate']:.3f} on {final['episodes']} episodes; best {best_success:.3f}"
@@ -542,75 +483,8 @@ def _check_run_memory(tr: Trainer, fns: _Compiled, keys: jax.Array, seeds: int) 
     )
 
 
-def read_run(run_dir: str | Path) -> tuple[Config, int]:
-    """(config, seeds) a run folder was started with, from its ``config.yaml`` and ``run.json``. Raises
-    FileNotFoundError naming what is missing, ConfigError for a config this darcjax refuses."""
-    run_dir = Path(run_dir)
-    if not (run_dir / "config.yaml").is_file():
-        raise FileNotFoundError(f"{run_dir}: not a run folder (no config.yaml)")
-    if not (run_dir / "run.json").is_file():
-        raise FileNotFoundError(
-            f"{run_dir}: run.json is missing (the run stopped while it was being created)"
-        )
-    try:
-        seeds = json.loads((run_dir / "run.json").read_text()).get("seeds", 1)
-    except (UnicodeDecodeError, json.JSONDecodeError, AttributeError):
-        raise ConfigError(f"{run_dir / 'run.json'} is not the JSON object darcjax wrote (damaged?)") from None
-    if not isinstance(seeds, int) or isinstance(seeds, bool) or seeds < 1:
-        raise ConfigError(f"{run_dir / 'run.json'}: seeds must be a positive integer (got {seeds!r})")
-    return cfglib.load(run_dir / "config.yaml"), seeds
-
-
-def _check_saved(run_dir: Path, config: Config, seeds: int) -> None:
-    """Refuse to resume ``run_dir`` with another config or seed count than it was started with."""
-    try:
-        saved, saved_seeds = read_run(run_dir)
-    except FileNotFoundError as e:
-        raise ResumeError(str(e)) from None
-    try:
-        check_metrics(run_dir)
-    except MetricsError as e:
-        raise ResumeError(f"{e}; move it away to resume") from None
-    if saved_seeds != seeds:
-        raise ResumeError(f"{run_dir} was started with {saved_seeds} seed(s), not {seeds}")
-    if saved != config:
-        a, b = _flat(saved.to_dict()), _flat(config.to_dict())
-        diff = [
-            f"{k} ({a.get(k)!r} saved, {b.get(k)!r} given)"
-            for k in sorted(a.keys() | b.keys())
-            if a.get(k) != b.get(k)
-        ]
-        raise ResumeError(
-            f"{run_dir}: the config differs from its saved config.yaml in {', '.join(diff[:4])}"
-            + (f" and {len(diff) - 4} more" if len(diff) > 4 else "")
-            + "; resume with config.load(run_dir / 'config.yaml')"
-        )
-
-
-def _flat(d: dict, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[f"{prefix}{k}"] = v
-    return out
-
-
-def _latest_checkpoint(run_dir: Path, keep: int) -> int | None:
-    ckpt = Checkpoints(run_dir, keep)
-    try:
-        return ckpt.latest()
-    finally:
-        ckpt.close()
-
-
-def _clear_attempt(run_dir: Path) -> None:
-    """Remove what a run wrote besides its config (``config.yaml``, ``run.json`` stay)."""
-    for name in ("checkpoints", "best", "tb"):
-        shutil.rmtree(run_dir / name, ignore_errors=True)
-    for name in ("metrics.csv", "eval.json"):
-        (run_dir / name).unlink(missing_ok=True)
+_eval_key = eval_key  # the name ppo_train and benchmarks knew
+_checkpoint_tree = checkpoint_tree
 
 
 def _stat_names(stats: Any) -> list[str]:

@@ -41,9 +41,16 @@ from flax import struct
 from darcjax import env as envlib
 from darcjax import parallel
 from darcjax.algo import Transition, make_agent, pools
-from darcjax.config import Config, ConfigError, EnvConfig
-from darcjax.env.families import HELDOUT_SUITE
-from darcjax.evaluation import Outcomes, make_rollout
+from darcjax.config import Config
+from darcjax.evaluation import (  # noqa: F401 - the evaluation env's names, importable from here as before
+    PERTURBATIONS,
+    RANDOMISATION,
+    Evaluator,
+    Outcomes,
+    evaluation_env_fields,
+    make_eval_env,
+    make_evaluator,
+)
 
 
 @struct.dataclass
@@ -103,56 +110,6 @@ class Trainer:
     specs: Any = None
     """Data-parallel: a :class:`TrainState` of ``PartitionSpec`` (replicated agent and counter; sharded
     environments, pools and keys), a prefix of the state's pytree; None on one device."""
-
-
-PERTURBATIONS: dict[str, str] = {
-    "lidar_noise": "lidar_noise",
-    "beam_dropout": "beam_dropout",
-    "latency": "control_latency",
-    "wheel_speed_scale": "wheel_speed_scale",
-    "acceleration_scale": "acceleration_scale",
-    "robot": "robot",
-}
-"""What ``python -m darcjax.evaluate --perturb NAME=VALUE`` may change in the evaluation env: NAME -> the
-:class:`~darcjax.config.EnvConfig` field it sets."""
-
-RANDOMISATION = ("beam_dropout", "wheel_speed_scale", "acceleration_scale", "control_latency")
-"""The env's domain-randomisation fields, beside ``lidar_noise``; their defaults are off."""
-
-
-def evaluation_env_fields(perturb: Mapping[str, object] | None = None) -> dict[str, object]:
-    """EnvConfig fields the evaluation env overrides: the paper's noise-free protocol (no range noise, no
-    obstacle jitter, every randomisation field at its off default), then ``perturb`` (names of
-    :data:`PERTURBATIONS`) on top. Raises ConfigError on another name; values are validated when the env is
-    built."""
-    fields: dict[str, object] = {"lidar_noise": 0.0, "obstacle_jitter": 0.0}
-    fields.update({name: EnvConfig.model_fields[name].default for name in RANDOMISATION})
-    for name, value in (perturb or {}).items():
-        if name not in PERTURBATIONS:
-            raise ConfigError(f"unknown perturbation {name!r}; allowed: {', '.join(PERTURBATIONS)}")
-        fields[PERTURBATIONS[name]] = value
-    return fields
-
-
-@dataclass(frozen=True)
-class Evaluator:
-    """Greedy evaluation alone (no training env, no pools): ``evaluate(agent_state, key, first) -> Outcomes``
-    on ``eval_env``, ``train.eval_envs`` episodes at a time (see :func:`make_evaluator`)."""
-
-    config: Config
-    eval_env: Any
-    agent: Any
-    evaluate: Callable[[Any, jax.Array, Any], Outcomes]
-
-
-def make_evaluator(config: Config, perturb: Mapping[str, object] | None = None) -> Evaluator:
-    """The evaluation of ``config``: its agent on ``train.eval_arena`` (default: the training arena),
-    :func:`make_eval_env` with ``perturb`` on top; on a procedural bank the episodes sweep its layouts in
-    order."""
-    eval_env = make_eval_env(config, config.train.eval_arena or config.env.arena, perturb)
-    agent = make_agent(config.agent, eval_env.observation_size, eval_env.action_size)
-    rollout = make_rollout(eval_env, agent, config.train.eval_envs, sweep=eval_env.procedural)
-    return Evaluator(config, eval_env, agent, rollout)
 
 
 def make_trainer(
@@ -358,15 +315,6 @@ def _data_parallel(
         return run_chunk(state, jnp.asarray(start_iteration, jnp.int32))
 
     return warm, sharded_chunk
-
-
-def make_eval_env(config: Config, arena: str, perturb: Mapping[str, object] | None = None) -> Any:
-    """The env greedy evaluations run in: the config's env on ``arena`` with :func:`evaluation_env_fields`
-    (no lidar noise, obstacle jitter or randomisation, then ``perturb``), and the least settings a held-out
-    set needs (:data:`darcjax.env.families.HELDOUT_SUITE`)."""
-    ec = config.env
-    need = {k: max(v, getattr(ec, k)) for k, v in HELDOUT_SUITE.get(arena, {}).items()}
-    return envlib.make(arena, ec, config.reward, **{**evaluation_env_fields(perturb), **need})
 
 
 def num_chunks(config: Config) -> int:
