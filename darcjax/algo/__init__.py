@@ -11,7 +11,8 @@ from darcjax.algo.pools import PoolState, Transition
 from darcjax.config import AgentConfig
 
 
-def _ppo(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
+def _ppo(agent: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:
+    # Brax's PPO trains itself (darcjax.ppo_train); this acting agent never updates, so it needs no axis.
     from darcjax.algo import ppo  # brax is an optional extra: imported only for a PPO run
 
     return ppo.make(agent, obs_size, action_size)
