@@ -13,19 +13,17 @@ starts it over).
 
 from __future__ import annotations
 
+import dataclasses
 import signal
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
-from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import __version__, cli, compile_cache, demonstrations, memory, parallel
+from darcjax import __version__, cli, compile_cache, demonstrations, ppo_train
 from darcjax import config as cfglib
 from darcjax.algo import pools as poolslib
 from darcjax.checkpoints import CheckpointError, Checkpoints
@@ -36,8 +34,17 @@ from darcjax.evaluation import (  # noqa: F401 - EVAL_COLUMNS importable from he
     eval_key,
     eval_row,
     evaluate_agent,
-    over_seeds,
     summarize_seeds,
+)
+from darcjax.programs import (  # noqa: F401 - the programs' names importable from here as before
+    Compiled,
+    Programs,
+    check_run_memory,
+    compile_programs,
+    compiled,
+    place_state,
+    shard_seeds,
+    state_shardings,
 )
 from darcjax.run_folder import (  # noqa: F401 - read_run and RunResult importable from here as before
     CheckpointMeta,
@@ -52,142 +59,11 @@ from darcjax.run_folder import (  # noqa: F401 - read_run and RunResult importab
     write_eval,
 )
 from darcjax.runlog import RunLog
-from darcjax.trainer import (
-    Trainer,
-    finite,
-    make_trainer,
-    num_chunks,
-    seed_keys,
-    stats_to_rows,
-    stored_transitions,
-)
+from darcjax.trainer import Trainer, make_trainer, num_chunks, seed_keys, stats_to_rows, stored_transitions
 
 
 class NonFiniteError(RuntimeError):
     """Training produced a non-finite loss or parameter."""
-
-
-@dataclass
-class _Compiled:
-    """Jitted, seed-vmapped trainer pieces (see :func:`compiled`)."""
-
-    init: Any
-    warmup: Any
-    chunk: Any
-    evaluate: Any
-    check: Any
-    trainer: Trainer
-    """The trainer they come from (its mesh and specs place a data-parallel state)."""
-
-
-def compiled(tr: Trainer) -> _Compiled:
-    """The trainer's pieces vmapped over a leading seed axis and jitted (``chunk`` takes the unbatched start
-    iteration), plus ``check(state, stats)``: finiteness of the agent and of each chunk statistic (the
-    threshold may be infinite)."""
-
-    def check(state: Any, stats: Any) -> Any:
-        ok = jax.tree.map(lambda x: jax.numpy.isfinite(x).all(), stats)
-        # The pools' threshold is +inf before the first re-partition and -inf when all experience counts as
-        # excellent (P = 1): only NaN is a fault there.
-        return finite(state.agent), ok.replace(threshold=~jax.numpy.isnan(stats.threshold).any())
-
-    return _Compiled(
-        init=jax.jit(jax.vmap(tr.init)),
-        warmup=jax.jit(jax.vmap(tr.warmup)),
-        chunk=jax.jit(jax.vmap(tr.chunk, in_axes=(0, None))),
-        evaluate=over_seeds(tr.evaluate),
-        check=jax.jit(check),
-        trainer=tr,
-    )
-
-
-def _seed_sharding(seeds: int) -> NamedSharding | None:
-    devices = jax.local_devices()
-    if len(devices) < 2 or seeds % len(devices):
-        return None
-    return NamedSharding(Mesh(np.array(devices), ("seeds",)), PartitionSpec("seeds"))
-
-
-def _leaf_sharding(sharding: NamedSharding, x: Any) -> NamedSharding:
-    # An empty array has nothing to split; XLA hands such outputs back replicated, so they go in that way.
-    return sharding if x.size else NamedSharding(sharding.mesh, PartitionSpec())
-
-
-def shard_seeds(tree: Any, seeds: int) -> Any:
-    """Spread the leading seed axis over all local devices when it divides evenly (else leave as is)."""
-    sharding = _seed_sharding(seeds)
-    if sharding is None:
-        return tree
-    return jax.device_put(tree, jax.tree.map(lambda x: _leaf_sharding(sharding, x), tree))
-
-
-def state_shardings(tr: Trainer, state: Any, seeds: int) -> Any | None:
-    """Where each leaf of a seed-batched train state (arrays or ``jax.ShapeDtypeStruct``) lives: with
-    ``train.data_parallel`` > 1 the trainer's specs behind the seed axis (agent replicated; environments,
-    pools and keys split over its devices; the seeds vmapped on each); otherwise the seed axis over the
-    local devices when it divides evenly; None: where JAX puts it (one device)."""
-    if tr.mesh is not None:
-        return parallel.shardings(tr.specs, state, tr.mesh, leading=1)
-    sharding = _seed_sharding(seeds)
-    if sharding is None:
-        return None
-    return jax.tree.map(lambda x: _leaf_sharding(sharding, x), state)
-
-
-def place_state(tr: Trainer, state: Any, seeds: int) -> Any:
-    """``state`` put where :func:`state_shardings` says (init's output and restored checkpoints)."""
-    where = state_shardings(tr, state, seeds)
-    return state if where is None else jax.device_put(state, where)
-
-
-@dataclass
-class Programs:
-    """The run's XLA executables, compiled side by side (see :func:`compile_programs`)."""
-
-    init: Any
-    warmup: Any
-    chunk: Any
-    evaluate: Any
-    check: Any
-    compile_s: float
-
-
-def compile_programs(fns: _Compiled, keys: jax.Array, seeds: int) -> Programs:
-    """Compile init, warm-up, one chunk (with its finiteness check) and the evaluation at once, each in its
-    own thread (XLA compiles with the GIL released), from abstract shapes: the compile wall is the slowest
-    program's, not the sum.
-    With the persistent compilation cache on (:mod:`darcjax.compile_cache`) a repeated run reads them back.
-    The state carries :func:`state_shardings`' placement (:func:`place_state`), so the executables take it
-    as is."""
-    t0 = time.perf_counter()
-    state = jax.eval_shape(fns.init, keys)
-    where = state_shardings(fns.trainer, state, seeds)
-    if where is not None:
-        state = jax.tree.map(lambda x, w: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=w), state, where)
-    eval_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
-
-    def chunk_and_check() -> tuple[Any, Any]:
-        lowered = fns.chunk.lower(state, 0)
-        chunk = lowered.compile()
-        # The check takes the chunk's outputs as they come out of it: its shapes and its shardings.
-        outputs = jax.tree.map(
-            lambda info, where: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=where),
-            lowered.out_info,
-            chunk.output_shardings,
-        )
-        return chunk, fns.check.lower(*outputs).compile()
-
-    jobs = {
-        "init": lambda: fns.init.lower(keys).compile(),
-        "warmup": lambda: fns.warmup.lower(state).compile(),
-        "chunk": chunk_and_check,
-        "evaluate": lambda: fns.evaluate.lower(state.agent, eval_keys, np.int32(0)).compile(),
-    }
-    with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
-        futures = {name: pool.submit(job) for name, job in jobs.items()}
-        done = {name: f.result() for name, f in futures.items()}
-    chunk, check = done.pop("chunk")
-    return Programs(**done, chunk=chunk, check=check, compile_s=time.perf_counter() - t0)
 
 
 def run(
@@ -209,11 +85,43 @@ def run(
     interruption); the run can then be resumed.
     """
     if config.agent.algo == "ppo":  # trained by Brax's PPO; the same run folder
-        from darcjax import ppo_train
-
         return ppo_train.run(config, run_dir, seeds, resume, progress, log, stop_after_chunks)
     run_dir = Path(run_dir)
-    tc = config.train
+    tr, fns, keys = _prepare(config, run_dir, seeds, resume, log)
+    if not resume:
+        start_folder(run_dir, config, seeds)
+    with_pools = _describe(tr, seeds, log)
+    if resume and latest_checkpoint(run_dir, config.train.keep_checkpoints) is None:
+        # Stopped before its first checkpoint (during the compile, say): nothing to continue, so the
+        # earlier attempt's log, events and best policy go and the run begins again from its config.
+        log(f"{run_dir} has no checkpoint yet: starting it from the beginning with its saved config")
+        clear_attempt(run_dir)
+        resume = False
+    loop = _Loop(tr, run_dir, seeds, with_pools, log)
+    try:
+        programs = compile_programs(fns, keys, seeds)
+        log(
+            f"compiled in {programs.compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env "
+            "steps and the evaluation, side by side)"
+        )
+        loop.start(programs, keys, resume)
+        interrupted = loop.train(progress, stop_after_chunks)
+        if interrupted or loop.at.chunk < loop.total_chunks:
+            if not interrupted:
+                loop.save()
+            return RunResult(run_dir, {}, None, loop.rows, programs.compile_s, loop.train_s, interrupted)
+        final, best = loop.finish()
+        return RunResult(run_dir, final, best, loop.rows, programs.compile_s, loop.train_s)
+    finally:
+        loop.close()
+
+
+def _prepare(
+    config: Config, run_dir: Path, seeds: int, resume: bool, log: Any
+) -> tuple[Trainer, Compiled, Any]:
+    """Every refusal before the disk is touched: a resume's saved config, the demonstrations, the layouts
+    (building the trainer), the pools' and the run's memory, trace-time shapes. Returns the trainer, its
+    seed-vmapped pieces and the seeds' keys."""
     if resume:
         check_saved(run_dir, config, seeds)
     demos = None
@@ -222,14 +130,19 @@ def run(
     tr = make_trainer(config, demos)
     fns = compiled(tr)
     poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
-    keys = seed_keys(tc.seed, seeds)
+    keys = seed_keys(config.train.seed, seeds)
     jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
-    _check_run_memory(tr, fns, keys, seeds)
-    if not resume:
-        start_folder(run_dir, config, seeds)
+    check_run_memory(tr, fns, keys, seeds)
+    return tr, fns, keys
 
-    pool_mb = poolslib.pool_bytes(config.pools, tr.env.observation_size, tr.env.action_size) * seeds / 2**20
-    log(poolslib.describe(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds))
+
+def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
+    """Log the pools, the data-parallel split and an overwriting pool; returns whether checkpoints hold the
+    pools (``train.checkpoint_pools_max_mb``)."""
+    config, tc = tr.config, tr.config.train
+    obs, act = tr.env.observation_size, tr.env.action_size
+    pool_mb = poolslib.pool_bytes(config.pools, obs, act) * seeds / 2**20
+    log(poolslib.describe(config.pools, obs, act, copies=seeds))
     if tc.data_parallel > 1:
         d = tc.data_parallel
         log(
@@ -248,239 +161,285 @@ def run(
     with_pools = pool_mb <= tc.checkpoint_pools_max_mb
     if not with_pools:
         log(f"pools ({pool_mb:.0f} MB) exceed train.checkpoint_pools_max_mb; checkpoints leave them out")
+    return with_pools
 
-    if resume and latest_checkpoint(run_dir, tc.keep_checkpoints) is None:
-        # Stopped before its first checkpoint (during the compile, say): nothing to continue, so the
-        # earlier attempt's log, events and best policy go and the run begins again from its config.
-        log(f"{run_dir} has no checkpoint yet: starting it from the beginning with its saved config")
-        clear_attempt(run_dir)
-        resume = False
-    ckpt = Checkpoints(run_dir, tc.keep_checkpoints)
 
-    programs = compile_programs(fns, keys, seeds)
-    compile_s = programs.compile_s
-    log(
-        f"compiled in {compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env steps and the "
-        "evaluation, side by side)"
-    )
-    t0 = time.perf_counter()
-    state = place_state(tr, programs.init(keys), seeds)
-    best_success = -1.0
-    chunk_index = 0
-    wall_before = 0.0
-    eval_before = 0.0  # seconds of greedy evaluation inside wall_before
-    # Evaluation and checkpoint schedules, in trained env steps; kept in the checkpoints so that a resumed
-    # run evaluates and saves at the steps the uninterrupted run would have.
-    last_eval = last_ckpt = 0
-    if resume:
+class _Clock:
+    """Training wall seconds (evaluations included, compile excluded): the run's before this call, plus
+    this call's since the chunk loop began."""
+
+    def __init__(self, wall_before: float, eval_before: float) -> None:
+        self.wall_before, self.eval_before = wall_before, eval_before
+        self.start = time.perf_counter()
+        self.eval_spent = 0.0
+        """Evaluation seconds since ``start``."""
+
+    def since_start(self) -> float:
+        return time.perf_counter() - self.start
+
+    def wall(self) -> float:
+        return self.wall_before + self.since_start()
+
+    def eval_wall(self) -> float:
+        return self.eval_before + self.eval_spent
+
+
+class _Loop:
+    """The host side of a run between compiled chunks: the train state and where the run stands
+    (:attr:`at`, the meta a checkpoint keeps), the log, the checkpoints, the evaluations and the clock.
+
+    A chunk is taken whole or not at all (:meth:`_chunk`): until its commit, :attr:`state` and :attr:`at`
+    are the previous chunk's, which is what Ctrl-C saves. Rows already logged past that checkpoint, and a
+    best agent already saved, are what a resumed run truncates and matches. ``at.best_success`` is the
+    running best, raised by each evaluation right after its best agent is saved.
+    """
+
+    def __init__(self, tr: Trainer, run_dir: Path, seeds: int, with_pools: bool, log: Any) -> None:
+        self.tr, self.run_dir, self.seeds, self.with_pools, self.log = tr, run_dir, seeds, with_pools, log
+        self.tc = tr.config.train
+        self.total_chunks = num_chunks(tr.config)
+        self.warm_steps = tr.warmup_iterations * tr.config.env.num_envs
+        self.ckpt = Checkpoints(run_dir, self.tc.keep_checkpoints)
+        self.runlog: RunLog | None = None
+        self.rows: list[dict] = []
+        self.last_summary: dict | None = None
+        self.done = 0
+        """Chunks committed in this call."""
+        self.train_s = 0.0
+
+    # --- start: a fresh run's warm-up, or a resume from the newest intact checkpoint ---------------------
+
+    def start(self, programs: Programs, keys: jax.Array, resume: bool) -> None:
+        t0 = time.perf_counter()
+        self.programs = programs
+        state = place_state(self.tr, programs.init(keys), self.seeds)
+        if resume:
+            state, at = self._restore(state)
+            self.runlog = RunLog(self.run_dir, purge_step=at.env_steps + 1)
+            self.runlog.truncate(at.env_steps)
+            self.log(f"resumed {self.run_dir} at {at.env_steps} env steps (chunk {at.chunk})")
+        else:
+            at = CheckpointMeta(
+                env_steps=0,
+                chunk=0,
+                best_success=-1.0,
+                wall_s=0.0,
+                eval_wall_s=0.0,
+                pools_included=self.with_pools,
+                seeds=self.seeds,
+                last_eval=0,
+                last_ckpt=0,
+            )
+            self.runlog = RunLog(self.run_dir)
+            state = programs.warmup(state)
+        jax.block_until_ready(state)
+        self.log(
+            f"set up in {time.perf_counter() - t0:.1f} s (init, and the warm-up's random steps or the restore)"
+        )
+        # The step counter is the state's: after a restore without pools it stays the checkpoint's.
+        steps = int(np.asarray(state.env_steps).ravel()[0])
+        self.state = state
+        self.at = dataclasses.replace(at, env_steps=steps, pools_included=self.with_pools, seeds=self.seeds)
+
+    def _restore(self, state: Any) -> tuple[Any, CheckpointMeta]:
+        """``state`` (init's, placed) with the newest intact checkpoint's leaves, and its meta; the best
+        success is the best checkpoint's when that one is newer. :class:`ResumeError` when none fits."""
+        tr, ckpt, spc = self.tr, self.ckpt, self.tr.steps_per_chunk
         try:  # the newest checkpoint that passes its checksums (a damaged newer one is removed, and said so)
-            tree, meta, step = ckpt.restore_newest(lambda m: checkpoint_tree(state, m["pools_included"]), log)
+            tree, meta, _ = ckpt.restore_newest(
+                lambda m: checkpoint_tree(state, CheckpointMeta.from_meta(m, spc).pools_included), self.log
+            )
         except CheckpointError as e:
             raise ResumeError(f"{e}; nothing to resume from") from None
         except (ValueError, TypeError, KeyError) as e:  # orbax: shapes or structure differ
             raise ResumeError(
-                f"{run_dir / 'checkpoints' / str(ckpt.latest())} does not fit this config's train state "
+                f"{self.run_dir / 'checkpoints' / str(ckpt.latest())} does not fit this config's train state "
                 f"(written by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
             ) from e
+        at = CheckpointMeta.from_meta(meta, spc)
         state = state.replace(
             agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]
         )
         # Restored arrays come back unsharded; the programs take the state placed as init's was.
-        if meta["pools_included"]:
-            state = place_state(tr, state.replace(pools=tree["pools"]), seeds)
+        if at.pools_included:
+            state = place_state(tr, state.replace(pools=tree["pools"]), self.seeds)
         else:
-            log(f"checkpoint has no pools: refilling them with {tc.warmup_transitions} random transitions")
+            self.log(
+                f"checkpoint has no pools: refilling them with {self.tc.warmup_transitions} random transitions"
+            )
             # The refill's steps are not training steps: the counter stays the checkpoint's.
-            steps = jax.numpy.full_like(tree["env_steps"], int(meta["env_steps"]))
-            state = programs.warmup(place_state(tr, state, seeds)).replace(env_steps=steps)
-        chunk_index = meta["chunk"]
-        best_success = meta["best_success"]
+            steps = jax.numpy.full_like(tree["env_steps"], at.env_steps)
+            state = self.programs.warmup(place_state(tr, state, self.seeds)).replace(env_steps=steps)
         had_best = ckpt.best() is not None
-        best_meta = ckpt.best_meta(log)
+        best_meta = ckpt.best_meta(self.log)
         if best_meta is not None:  # perhaps saved after this checkpoint: the replay must beat it, not redo it
-            best_success = max(best_success, best_meta["success_rate"])
+            at = dataclasses.replace(at, best_success=max(at.best_success, best_meta["success_rate"]))
         elif had_best:  # it failed its check and is gone: the next evaluation saves a best again
-            best_success = -1.0
-        wall_before = meta["wall_s"]
-        eval_before = meta.get("eval_wall_s", 0.0)
-        last_eval = meta.get("last_eval", chunk_index * tr.steps_per_chunk)
-        last_ckpt = meta.get("last_ckpt", chunk_index * tr.steps_per_chunk)
-        runlog = RunLog(run_dir, purge_step=int(meta["env_steps"]) + 1)
-        runlog.truncate(int(meta["env_steps"]))
-        log(f"resumed {run_dir} at {meta['env_steps']} env steps (chunk {chunk_index})")
-    else:
-        runlog = RunLog(run_dir)
-        state = programs.warmup(state)
-    jax.block_until_ready(state)
-    chunk, evaluate_fn = programs.chunk, programs.evaluate
-    log(f"set up in {time.perf_counter() - t0:.1f} s (init, and the warm-up's random steps or the restore)")
+            at = dataclasses.replace(at, best_success=-1.0)
+        return state, at
 
-    total_chunks = num_chunks(config)
-    env_steps = int(np.asarray(state.env_steps).ravel()[0])
-    warm_steps = tr.warmup_iterations * config.env.num_envs
-    bar = None
-    if progress:
+    # --- the chunk loop ----------------------------------------------------------------------------------
+
+    def train(self, progress: bool, stop_after_chunks: int | None) -> bool:
+        """Run chunks until the last, or ``stop_after_chunks`` of them; True when Ctrl-C (or SIGTERM) stopped
+        it, after a checkpoint of the last committed chunk."""
+        bar = self._bar() if progress else None
+        self.clock = _Clock(self.at.wall_s, self.at.eval_wall_s)
+        try:
+            while self.at.chunk < self.total_chunks:
+                self._chunk(bar)
+                if stop_after_chunks is not None and self.done >= stop_after_chunks:
+                    break
+        except KeyboardInterrupt:
+            self.log(f"\ninterrupted: saving a checkpoint at {self.at.env_steps} env steps")
+            self.save()
+            return True
+        finally:
+            self.train_s = self.clock.since_start()
+            if bar is not None:
+                bar.close()
+        return False
+
+    def _chunk(self, bar: Any) -> None:
+        """One chunk: run it, stop on a non-finite value, log its rows (evaluating when due), commit it, and
+        checkpoint when due."""
+        tc, at = self.tc, self.at
+        new_state, stats = self.programs.chunk(self.state, at.chunk * tc.chunk_iterations)
+        self._stop_if_not_finite(new_state, stats)
+        trained = (at.chunk + 1) * self.tr.steps_per_chunk
+        steps_now = self.warm_steps + trained
+        last = at.chunk + 1 == self.total_chunks
+        rows, sps = self._rows(stats, steps_now)
+        summary = None
+        if last or (tc.eval_every and trained - at.last_eval >= tc.eval_every):
+            summary = self.evaluate(new_state.agent, steps_now)
+        for i, r in enumerate(rows):  # every row has the eval columns, NaN between evaluations
+            r.update(eval_row(summary, i))
+        self.runlog.write(rows)
+        ckpt_due = bool(tc.checkpoint_every and trained - at.last_ckpt >= tc.checkpoint_every and not last)
+        # Commit the chunk in one assignment (CPython runs no signal handler inside it).
+        self.state, self.at = (
+            new_state,
+            dataclasses.replace(
+                self.at,
+                env_steps=steps_now,
+                chunk=at.chunk + 1,
+                wall_s=self.clock.wall(),
+                eval_wall_s=self.clock.eval_wall(),
+                last_eval=trained if summary is not None else at.last_eval,
+                last_ckpt=trained if ckpt_due else at.last_ckpt,
+            ),
+        )
+        del new_state
+        if summary is not None:
+            self.last_summary = summary
+        self.done += 1
+        self.rows.extend(rows)
+        if ckpt_due:
+            self.save()
+        if bar is not None:
+            self._show(bar, rows, sps)
+
+    def _stop_if_not_finite(self, state: Any, stats: Any) -> None:
+        """:class:`NonFiniteError` naming the non-finite statistics (or the agent's parameters)."""
+        ok_agent, ok_stats = self.programs.check(state, stats)
+        if bool(ok_agent) and all(bool(v) for v in jax.tree.leaves(ok_stats)):
+            return
+        bad = [k for k, v in zip(_stat_names(stats), jax.tree.leaves(ok_stats), strict=True) if not bool(v)]
+        what = ", ".join(bad) if bad else "agent parameters"
+        last = self.ckpt.latest()
+        raise NonFiniteError(
+            f"non-finite {what} in the chunk ending at env step "
+            f"{self.warm_steps + (self.at.chunk + 1) * self.tr.steps_per_chunk}; training stopped; last good "
+            f"checkpoint: {'none' if last is None else self.run_dir / 'checkpoints' / str(last)}"
+            + (
+                "; a resume replays the same steps and stops here again on this device: start a new "
+                "run with a changed config (lower agent.critic_lr / agent.actor_lr, say)"
+                if self.with_pools
+                else "; checkpoints hold no pools, so a resume refills them and may not stop here again"
+            )
+        )
+
+    def _rows(self, stats: Any, steps_now: int) -> tuple[list[dict], float]:
+        """One metrics row per seed of a chunk's statistics, and this call's env steps per second."""
+        sps = ((self.done + 1) * self.tr.steps_per_chunk * self.seeds) / max(self.clock.since_start(), 1e-9)
+        wall = self.clock.wall()
+        rows = stats_to_rows(stats)
+        for i, r in enumerate(rows):
+            r.update(env_steps=steps_now, seed=self.tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
+            # Evaluation seconds inside wall_s (this chunk's evaluation comes after both).
+            r["eval_wall_s"] = round(self.clock.eval_wall(), 3)
+        return rows, sps
+
+    def evaluate(self, agent_state: Any, step_no: int) -> dict:
+        """Greedy summary (with ``per_seed``) of ``agent_state`` at ``step_no`` env steps; a better success
+        than the best so far saves the agent to ``best/`` first."""
+        tc = self.tc
+        t_eval = time.perf_counter()
+        out = evaluate_agent(
+            self.tr,
+            self.programs.evaluate,
+            agent_state,
+            eval_key(tc.seed, step_no, self.seeds),
+            tc.eval_episodes,
+        )
+        self.clock.eval_spent += time.perf_counter() - t_eval
+        summary = summarize_seeds(out)
+        if summary["success_rate"] > self.at.best_success:
+            # Saved before the score is raised: a Ctrl-C in the write leaves the score the saved policy's.
+            self.ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **summary})
+            self.at = dataclasses.replace(self.at, best_success=summary["success_rate"])
+        return summary
+
+    def save(self) -> None:
+        """Checkpoint the last committed chunk."""
+        self.ckpt.save(self.at.env_steps, checkpoint_tree(self.state, self.with_pools), self.at.to_meta())
+
+    def _bar(self) -> Any:
         from tqdm.auto import tqdm
 
-        bar = tqdm(
-            total=total_chunks * tr.steps_per_chunk,
-            initial=chunk_index * tr.steps_per_chunk,
+        spc = self.tr.steps_per_chunk
+        return tqdm(
+            total=self.total_chunks * spc,
+            initial=self.at.chunk * spc,
             unit="step",
             unit_scale=True,
             dynamic_ncols=True,
         )
-    rows_out: list[dict] = []
-    train_start = time.perf_counter()
-    done_this_call = 0
-    # Training wall time up to the last committed chunk (what a checkpoint keeps).
-    committed_wall = wall_before
-    eval_spent = 0.0  # evaluation seconds since train_start
-    committed_eval = eval_before
 
-    def save(step_no: int) -> None:
-        meta = {
-            "env_steps": step_no,
-            "chunk": chunk_index,
-            "best_success": best_success,
-            "wall_s": committed_wall,
-            "eval_wall_s": committed_eval,
-            "pools_included": with_pools,
-            "seeds": seeds,
-            "last_eval": last_eval,
-            "last_ckpt": last_ckpt,
-        }
-        ckpt.save(step_no, checkpoint_tree(state, with_pools), meta)
+    def _show(self, bar: Any, rows: list[dict], sps: float) -> None:
+        rates = [r["success_rate"] for r in rows if not np.isnan(r["success_rate"])]
+        post = {"steps/s": f"{sps:,.0f}", "success": f"{np.mean(rates):.2f}" if rates else "-"}
+        if self.last_summary:
+            post["eval"] = f"{self.last_summary['success_rate']:.2f}"
+        bar.set_postfix(post, refresh=False)
+        bar.update(self.tr.steps_per_chunk)
 
-    def evaluate_now(agent_state: Any, step_no: int) -> dict:
-        nonlocal best_success, eval_spent
-        t_eval = time.perf_counter()
-        out = evaluate_agent(
-            tr, evaluate_fn, agent_state, eval_key(tc.seed, step_no, seeds), tc.eval_episodes
+    # --- the end -----------------------------------------------------------------------------------------
+
+    def finish(self) -> tuple[dict, dict | None]:
+        """The last checkpoint and ``eval.json`` of a finished run: (final summary, best checkpoint's meta)."""
+        # The last chunk always evaluates; a resumed run that was already complete evaluates here.
+        final = (
+            self.last_summary
+            if self.last_summary is not None
+            else self.evaluate(self.state.agent, self.at.env_steps)
         )
-        eval_spent += time.perf_counter() - t_eval
-        summary = summarize_seeds(out)
-        if summary["success_rate"] > best_success:
-            # Saved before the score is raised: a Ctrl-C in the write leaves the score the saved policy's.
-            ckpt.save_best(step_no, agent_state, {"env_steps": step_no, **summary})
-            best_success = summary["success_rate"]
-        return summary
+        self.save()
+        best_step = self.ckpt.best()
+        best = self.ckpt.meta(best_step, best=True) if best_step is not None else None
+        write_eval(self.run_dir, self.at.env_steps, final, best)
+        self.log(
+            f"done: {self.at.env_steps} env steps, train {self.train_s:.1f} s + compile {self.programs.compile_s:.1f} s; "
+            f"final greedy success {final['success_rate']:.3f} on {final['episodes']} episodes; best "
+            f"{self.at.best_success:.3f}"
+        )
+        return final, best
 
-    interrupted = False
-    last_eval_summary: dict | None = None
-    try:
-        while chunk_index < total_chunks:
-            # A chunk is taken whole or not at all: until the commit below, `state`, `chunk_index` and the
-            # schedules are the previous chunk's, which is what Ctrl-C saves. Rows already logged past that
-            # checkpoint, and a best policy already saved, are what the resumed run truncates and matches.
-            new_state, stats = chunk(state, chunk_index * tc.chunk_iterations)
-            ok_agent, ok_stats = programs.check(new_state, stats)
-            if not bool(ok_agent) or not all(bool(v) for v in jax.tree.leaves(ok_stats)):
-                bad = [
-                    k
-                    for k, v in zip(_stat_names(stats), jax.tree.leaves(ok_stats), strict=True)
-                    if not bool(v)
-                ]
-                what = ", ".join(bad) if bad else "agent parameters"
-                last = ckpt.latest()
-                raise NonFiniteError(
-                    f"non-finite {what} in the chunk ending at env step "
-                    f"{warm_steps + (chunk_index + 1) * tr.steps_per_chunk}; training stopped; last good "
-                    f"checkpoint: {'none' if last is None else run_dir / 'checkpoints' / str(last)}"
-                    + (
-                        "; a resume replays the same steps and stops here again on this device: start a new "
-                        "run with a changed config (lower agent.critic_lr / agent.actor_lr, say)"
-                        if with_pools
-                        else "; checkpoints hold no pools, so a resume refills them and may not stop here again"
-                    )
-                )
-            trained = (chunk_index + 1) * tr.steps_per_chunk
-            steps_now = warm_steps + trained
-            wall = wall_before + time.perf_counter() - train_start
-            rows = stats_to_rows(stats)
-            sps = ((done_this_call + 1) * tr.steps_per_chunk * seeds) / max(
-                time.perf_counter() - train_start, 1e-9
-            )
-            for i, r in enumerate(rows):
-                r.update(env_steps=steps_now, seed=tc.seed + i, wall_s=round(wall, 3), env_steps_per_s=sps)
-                # Evaluation seconds inside wall_s (this chunk's evaluation, just below, comes after both).
-                r["eval_wall_s"] = round(eval_before + eval_spent, 3)
-            summary = None
-            if chunk_index + 1 == total_chunks or (tc.eval_every and trained - last_eval >= tc.eval_every):
-                summary = evaluate_now(new_state.agent, steps_now)
-            for i, r in enumerate(rows):  # every row has the eval columns, NaN between evaluations
-                r.update(eval_row(summary, i))
-            runlog.write(rows)
-            ckpt_due = bool(
-                tc.checkpoint_every
-                and trained - last_ckpt >= tc.checkpoint_every
-                and chunk_index + 1 < total_chunks
-            )
-            # Commit the chunk in one assignment (CPython runs no signal handler inside it).
-            state, chunk_index, env_steps, last_eval, last_ckpt, committed_wall, committed_eval = (
-                new_state,
-                chunk_index + 1,
-                steps_now,
-                trained if summary is not None else last_eval,
-                trained if ckpt_due else last_ckpt,
-                wall_before + time.perf_counter() - train_start,
-                eval_before + eval_spent,
-            )
-            del new_state
-            if summary is not None:
-                last_eval_summary = summary
-            done_this_call += 1
-            rows_out.extend(rows)
-            if ckpt_due:
-                save(env_steps)
-            if bar is not None:
-                rates = [r["success_rate"] for r in rows if not np.isnan(r["success_rate"])]
-                post = {"steps/s": f"{sps:,.0f}", "success": f"{np.mean(rates):.2f}" if rates else "-"}
-                if last_eval_summary:
-                    post["eval"] = f"{last_eval_summary['success_rate']:.2f}"
-                bar.set_postfix(post, refresh=False)
-                bar.update(tr.steps_per_chunk)
-            if stop_after_chunks is not None and done_this_call >= stop_after_chunks:
-                break
-    except KeyboardInterrupt:
-        interrupted = True
-        log(f"\ninterrupted: saving a checkpoint at {env_steps} env steps")
-        save(env_steps)
-    finally:
-        if bar is not None:
-            bar.close()
-    train_s = time.perf_counter() - train_start
-    if interrupted or chunk_index < total_chunks:
-        if not interrupted:
-            save(env_steps)
-        ckpt.close()
-        runlog.close()
-        return RunResult(run_dir, {}, None, rows_out, compile_s, train_s, interrupted)
-
-    # The last chunk always evaluates; a resumed run that was already complete evaluates here.
-    final = last_eval_summary if last_eval_summary is not None else evaluate_now(state.agent, env_steps)
-    save(env_steps)
-    best_step = ckpt.best()
-    best = ckpt.meta(best_step, best=True) if best_step is not None else None
-    write_eval(run_dir, env_steps, final, best)
-    log(
-        f"done: {env_steps} env steps, train {train_s:.1f} s + compile {compile_s:.1f} s; final greedy success "
-        f"{final['success_rate']:.3f} on {final['episodes']} episodes; best {best_success:.3f}"
-    )
-    ckpt.close()
-    runlog.close()
-    return RunResult(run_dir, final, best, rows_out, compile_s, train_s)
-
-
-def _check_run_memory(tr: Trainer, fns: _Compiled, keys: jax.Array, seeds: int) -> None:
-    """ConfigError when the run cannot fit the devices or the host (see :mod:`darcjax.memory`)."""
-    n = len(jax.local_devices())
-    spread = n if n > 1 and seeds % n == 0 else 1
-    if tr.mesh is not None:  # a lower bound still: the replicated agent is counted once
-        spread = tr.config.train.data_parallel
-    need = memory.training_need(tr, fns.init, fns.evaluate, keys, spread)
-    memory.check(
-        need, "lower env.num_envs, train.eval_envs, train.eval_episodes, the pools' capacities or --seeds"
-    )
+    def close(self) -> None:
+        self.ckpt.close()
+        if self.runlog is not None:
+            self.runlog.close()
 
 
 _eval_key = eval_key  # the name ppo_train and benchmarks knew
