@@ -40,10 +40,10 @@ import jax
 import numpy as np
 
 from darcjax import __version__
-from darcjax.algo.pools import Transition
 from darcjax.config import Config, ConfigError
 from darcjax.env import robot as robot_lib
 from darcjax.planner import make_planner, make_planner_rollout
+from darcjax.types import Transition
 
 FORMAT = "darcjax-demonstrations"
 FORMAT_VERSION = 1

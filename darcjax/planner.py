@@ -43,12 +43,12 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from darcjax.algo.pools import Transition
 from darcjax.config import PlannerConfig
 from darcjax.env import grid as grid_lib
 from darcjax.env import robot as robot_lib
 from darcjax.env.layouts import Box, box_sdf, disc_sdf
 from darcjax.evaluation import Outcomes, empty_record, update_record
+from darcjax.types import Transition
 
 _SQRT2 = math.sqrt(2.0)
 # 8 neighbours (drow, dcol) for the descent.

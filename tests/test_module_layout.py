@@ -72,3 +72,9 @@ def test_deploy_imports_nothing_of_jax(path):
     assert not roots & {"jax", "jaxlib", "flax", "optax", "orbax", "mujoco", "chex"}, module_name(path)
     outside = {m for m in imported(path) if m.startswith("darcjax") and not m.startswith("darcjax.deploy")}
     assert not outside - {"darcjax"}, f"{module_name(path)} imports {sorted(outside)}"
+
+
+@pytest.mark.parametrize("name", ["darcjax.planner", "darcjax.demonstrations"])
+def test_the_expert_does_not_import_the_learners_pools(name):
+    path = PACKAGE.parent.joinpath(*name.split(".")).with_suffix(".py")
+    assert "darcjax.algo.pools" not in imported(path), f"{name}: Transition comes from darcjax.types"

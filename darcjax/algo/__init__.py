@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from darcjax.algo import da_ddpg, darc, ddpg, pools, td3
 from darcjax.algo.common import Agent, AgentState
-from darcjax.algo.pools import PoolState, Transition
+from darcjax.algo.pools import PoolState
 from darcjax.config import AgentConfig
+from darcjax.types import Transition
 
 
 def _ppo(agent: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:

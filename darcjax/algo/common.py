@@ -16,8 +16,8 @@ import optax
 from flax import struct
 
 from darcjax.algo.networks import Actor, Critic
-from darcjax.algo.pools import Transition
 from darcjax.config import AgentConfig
+from darcjax.types import Transition
 
 Params = Any  # a flax parameter pytree {"params": {...}}
 Metrics = dict[str, jax.Array]

@@ -12,8 +12,8 @@ import jax.numpy as jnp
 
 from darcjax.algo import common
 from darcjax.algo.common import Agent, AgentState, Metrics, Networks
-from darcjax.algo.pools import Transition
 from darcjax.config import AgentConfig
+from darcjax.types import Transition
 
 MINIBATCHES = 2
 

@@ -32,22 +32,9 @@ import numpy as np
 from flax import struct
 
 from darcjax.config import ConfigError, PoolsConfig, excellent_count
+from darcjax.types import Transition
 
 _QUANTILE_SCALE = 10_000  # P is used in units of 1e-4 so that floor(N * P) is exact in int32
-
-
-@struct.dataclass
-class Transition:
-    """One environment step (leading axes are batch axes): obs (..., obs_size), action (..., action_size),
-    reward (...,) float32, next_obs (..., obs_size) (the observation before any auto-reset),
-    terminal (...,) bool (goal or collision: no bootstrap), truncated (...,) bool (step limit: bootstraps)."""
-
-    obs: jax.Array
-    action: jax.Array
-    reward: jax.Array
-    next_obs: jax.Array
-    terminal: jax.Array
-    truncated: jax.Array
 
 
 @struct.dataclass
