@@ -173,6 +173,36 @@ def gradient_step(
     return optax.apply_updates(params, updates), opt_state, loss, grads, aux
 
 
+def update_trace(
+    y: jax.Array, critic_loss: Any, actor_loss: Any, critic_grads: Any, actor_grads: Any
+) -> dict:
+    """The ``trace`` an update returns beside its metrics (targets, losses, gradients; for tests)."""
+    return {
+        "y": y,
+        "critic_loss": critic_loss,
+        "actor_loss": actor_loss,
+        "critic_grads": critic_grads,
+        "actor_grads": actor_grads,
+    }
+
+
+def two_halves(
+    half: Callable[[AgentState, Transition, jax.Array, int], tuple[AgentState, Metrics, dict]],
+    state: AgentState,
+    batch: Transition,
+    noise: jax.Array,
+) -> tuple[AgentState, Metrics, dict]:
+    """The cross update of the two-actor agents: ``half`` i on minibatch i with noise row i, pair 0 then
+    pair 1 (pair 1 sees pair 0's updated state); metrics are the halves' means, the trace their pairs, and
+    the update counter moves by one."""
+    check_batch(batch, 2)
+    state, m1, t1 = half(state, minibatch(batch, 0), noise[0], 0)
+    state, m2, t2 = half(state, minibatch(batch, 1), noise[1], 1)
+    metrics = {k: 0.5 * (m1[k] + m2[k]) for k in m1}
+    trace = {k: (t1[k], t2[k]) for k in t1}
+    return state.replace(step=state.step + 1), metrics, trace
+
+
 def actor_loss_fn(nets: Networks, critic_params: Params, obs: jax.Array) -> Callable[[Params], tuple]:
     """Deterministic policy gradient loss -mean(Q(s, pi(s))) as a function of the actor's params."""
 

@@ -60,13 +60,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
             target_critics=(common.soft_update(state.target_critics[0], critic, cfg.tau),),
         )
         metrics = {"critic_loss": c_loss, "actor_loss": a_loss, "q_value": jnp.mean(q)}
-        trace = {
-            "y": y,
-            "critic_loss": c_loss,
-            "actor_loss": a_loss,
-            "critic_grads": c_grads,
-            "actor_grads": a_grads,
-        }
+        trace = common.update_trace(y, c_loss, a_loss, c_grads, a_grads)
         return state, metrics, trace
 
     def update_with_noise(
@@ -74,13 +68,8 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
     ) -> tuple[AgentState, Metrics, dict]:
         """noise: (2, batch_size, action_size). Metrics average the two halves;
         ``critic_disagreement`` is 0 (one critic)."""
-        common.check_batch(batch, MINIBATCHES)
-        state, m1, t1 = half(state, common.minibatch(batch, 0), noise[0], 0)
-        state, m2, t2 = half(state, common.minibatch(batch, 1), noise[1], 1)
-        metrics = {k: 0.5 * (m1[k] + m2[k]) for k in m1}
-        metrics["critic_disagreement"] = jnp.zeros_like(metrics["q_value"])
-        trace = {k: (t1[k], t2[k]) for k in t1}
-        return state.replace(step=state.step + 1), metrics, trace
+        state, metrics, trace = common.two_halves(half, state, batch, noise)
+        return state, {**metrics, "critic_disagreement": jnp.zeros_like(metrics["q_value"])}, trace
 
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
         return common.smoothing_noise(key, batch.action.shape, cfg)

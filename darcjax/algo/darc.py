@@ -80,13 +80,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
             "q_value": jnp.mean(q_i),
             "critic_disagreement": jnp.mean(jnp.abs(q_i - q_j)),
         }
-        trace = {
-            "y": y,
-            "critic_loss": c_loss,
-            "actor_loss": a_loss,
-            "critic_grads": c_grads,
-            "actor_grads": a_grads,
-        }
+        trace = common.update_trace(y, c_loss, a_loss, c_grads, a_grads)
         return state, metrics, trace
 
     def update_with_noise(
@@ -97,12 +91,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
         Metrics are means over the two halves, each measured on its own minibatch before its critic's step
         (``critic_disagreement`` = mean |Q_1(s,a) - Q_2(s,a)|).
         """
-        common.check_batch(batch, MINIBATCHES)
-        state, m1, t1 = half(state, common.minibatch(batch, 0), noise[0], 0)
-        state, m2, t2 = half(state, common.minibatch(batch, 1), noise[1], 1)
-        metrics = {k: 0.5 * (m1[k] + m2[k]) for k in m1}
-        trace = {k: (t1[k], t2[k]) for k in t1}
-        return state.replace(step=state.step + 1), metrics, trace
+        return common.two_halves(half, state, batch, noise)
 
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
         return common.smoothing_noise(key, batch.action.shape, cfg)

@@ -61,13 +61,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
             "q_value": jnp.mean(q),
             "critic_disagreement": jnp.zeros((), q.dtype),
         }
-        trace = {
-            "y": y,
-            "critic_loss": c_loss,
-            "actor_loss": a_loss,
-            "critic_grads": c_grads,
-            "actor_grads": a_grads,
-        }
+        trace = common.update_trace(y, c_loss, a_loss, c_grads, a_grads)
         return state, metrics, trace
 
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:

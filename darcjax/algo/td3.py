@@ -82,14 +82,8 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
             "q_value": 0.5 * (jnp.mean(qs[0]) + jnp.mean(qs[1])),
             "critic_disagreement": jnp.mean(jnp.abs(qs[0] - qs[1])),
         }
-        trace = {
-            "y": y,
-            "critic_loss": c_losses,
-            "actor_loss": a_loss,
-            "critic_grads": c_grads,
-            "actor_grads": a_grads,
-            "actor_stepped": step % cfg.policy_delay == 0,
-        }
+        trace = common.update_trace(y, c_losses, a_loss, c_grads, a_grads)
+        trace["actor_stepped"] = step % cfg.policy_delay == 0
         return state, metrics, trace
 
     def sample_noise(key: jax.Array, batch: Transition) -> jax.Array:
