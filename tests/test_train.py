@@ -72,9 +72,14 @@ def test_every_algorithm_runs_end_to_end(tmp_path, algo):
 
 
 def test_every_shipped_config_builds_a_trainer():
+    import importlib.util
+
     from darcjax.trainer import make_trainer
 
+    built = 0
     for p in sorted((ROOT / "configs").glob("*.yaml")):
+        if cfglib.load(p).agent.algo == "ppo" and importlib.util.find_spec("brax") is None:
+            continue  # the brax extra is not installed here; tests/test_ppo_train.py covers it with brax
         cfg = cfglib.load(
             p,
             [
@@ -89,6 +94,8 @@ def test_every_shipped_config_builds_a_trainer():
         )
         tr = make_trainer(cfg)
         assert tr.env.observation_size == 28
+        built += 1
+    assert built >= 12
 
 
 def test_resume_reproduces_the_uninterrupted_run(tmp_path, reference_run):
