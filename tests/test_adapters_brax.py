@@ -9,24 +9,16 @@ import pytest
 
 pytest.importorskip("brax")
 
+from _adapters import FIELDS, STEPS, N, actions  # noqa: E402
 from brax.envs.wrappers import training as brax_training  # noqa: E402
 
 from darcjax.env import make  # noqa: E402
 from darcjax.env.adapters.brax import METRICS, NavBraxEnv, jax_compat  # noqa: E402
 
-FIELDS = dict(max_steps=60, start_variants=8, goal_candidates=16)
-N = 8
-STEPS = 150
-
 
 @pytest.fixture(scope="module")
 def nav():
     return make("corridor_2m", **FIELDS)
-
-
-def actions(t, n=N):
-    w = 0.15 * np.sin(0.05 * t + np.arange(n))
-    return jnp.asarray(np.stack([np.ones(n), w], axis=1).astype(np.float32))
 
 
 def test_wrapped_env_equals_native(nav):
@@ -42,7 +34,7 @@ def test_wrapped_env_equals_native(nav):
     sums = {k: np.zeros(N) for k in METRICS}
     seen = {"terminated": 0, "truncated": 0, "new_goal": 0}
     for t in range(STEPS):
-        a = actions(t)
+        a = jnp.asarray(actions(t))
         state, native = w_step(state, a), n_step(native, a)
         np.testing.assert_array_equal(state.obs, native.obs)
         np.testing.assert_array_equal(state.reward, native.reward)

@@ -9,27 +9,16 @@ import pytest
 
 gymnasium = pytest.importorskip("gymnasium")
 
+from _adapters import FIELDS, STEPS, N, actions  # noqa: E402
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 from darcjax.env import make  # noqa: E402
 from darcjax.env.adapters import gymnasium as gadapt  # noqa: E402
 
-# A narrow corridor, short episodes, a small bank: driving with a slight turn ends some episodes on a wall
-# (terminated) and others at the step limit (truncated) within the test's steps.
-FIELDS = dict(max_steps=60, start_variants=8, goal_candidates=16)
-N = 8
-STEPS = 150
-
 
 @pytest.fixture(scope="module")
 def nav():
     return make("corridor_2m", **FIELDS)
-
-
-def actions(t, n=N):
-    """Fixed actions (n, 2): forward at full speed, each env with its own gentle turn that flips sign."""
-    w = 0.15 * np.sin(0.05 * t + np.arange(n))
-    return np.stack([np.ones(n), w], axis=1).astype(np.float32)
 
 
 def test_check_env_passes(nav):

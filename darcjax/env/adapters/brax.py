@@ -41,8 +41,9 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from darcjax.config import EnvConfig, RewardConfig
-from darcjax.env import NavEnv, make
+from darcjax.env import NavEnv
 from darcjax.env import reward as reward_lib
+from darcjax.env.adapters import native_env
 
 METRICS = (
     "success",
@@ -75,9 +76,7 @@ class NavBraxEnv(Env):
         nav_env: NavEnv | None = None,
         **overrides: Any,
     ) -> None:
-        if nav_env is not None and (env is not None or reward is not None or overrides):
-            raise ValueError("pass either nav_env or arena with env / reward / field overrides, not both")
-        self.nav = nav_env if nav_env is not None else make(arena, env, reward, **overrides)
+        self.nav = native_env(arena, env, reward, nav_env, overrides)
 
     @property
     def episode_length(self) -> int:

@@ -33,7 +33,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from darcjax.config import EnvConfig, RewardConfig
-from darcjax.env import NavEnv, make
+from darcjax.env import NavEnv
+from darcjax.env.adapters import native_env
 
 IDS = {
     "open": "darcjax/Open-v0",
@@ -78,14 +79,9 @@ def action_space(env: NavEnv) -> spaces.Box:
     return spaces.Box(-1.0, 1.0, (env.action_size,), dtype=np.float32)
 
 
-def _nav_env(
-    arena: str, env: EnvConfig | None, reward: RewardConfig | None, nav_env: NavEnv | None, overrides: dict
-) -> NavEnv:
-    if nav_env is not None:
-        if env is not None or reward is not None or overrides:
-            raise ValueError("pass either nav_env or arena with env / reward / field overrides, not both")
-        return nav_env
-    return make(arena, env, reward, **overrides)
+def _check_render_mode(render_mode: str | None, metadata: dict) -> None:
+    if render_mode is not None and render_mode not in metadata["render_modes"]:
+        raise ValueError(f"render_mode {render_mode!r}: allowed {metadata['render_modes']} or None")
 
 
 def _key(seed: int | None, rng: np.random.Generator) -> jax.Array:
@@ -139,9 +135,8 @@ class NavGymEnv(gymnasium.Env):
         render_size: tuple[int, int] = RENDER_SIZE,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: allowed {self.metadata['render_modes']} or None")
-        self.nav = _nav_env(arena, env, reward, nav_env, overrides)
+        _check_render_mode(render_mode, self.metadata)
+        self.nav = native_env(arena, env, reward, nav_env, overrides)
         self.render_mode = render_mode
         self.render_size = tuple(render_size)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.nav.config.control_dt)}
@@ -241,9 +236,8 @@ class NavVectorEnv(VectorEnv):
     ) -> None:
         if num_envs < 1:
             raise ValueError(f"num_envs must be at least 1 (got {num_envs})")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r}: allowed {self.metadata['render_modes']} or None")
-        self.nav = _nav_env(arena, env, reward, nav_env, overrides)
+        _check_render_mode(render_mode, self.metadata)
+        self.nav = native_env(arena, env, reward, nav_env, overrides)
         self.num_envs = num_envs
         self.render_mode = render_mode
         self.render_size = tuple(render_size)
