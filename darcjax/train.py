@@ -7,8 +7,9 @@ With no arguments it runs the shipped ``quick.yaml`` into ``runs/quick-<time>``.
 ``config.yaml``, ``run.json``, ``metrics.csv``, TensorBoard events under ``tb/``, orbax checkpoints under
 ``checkpoints/`` and ``best/``, and ``eval.json`` at the end. Exit status: 0 done, 2 bad input (nothing
 written), 3 stopped on a non-finite value, 130 interrupted by Ctrl-C or SIGTERM (a job scheduler's stop;
-during training a checkpoint is written first; ``--resume`` of a run stopped before its first checkpoint
-starts it over).
+during training the chunk in flight finishes and a checkpoint is written first, a second Ctrl-C stops at once
+with the last committed chunk's checkpoint; ``--resume`` of a run stopped before its first checkpoint starts
+it over).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from __future__ import annotations
 import dataclasses
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -286,10 +288,13 @@ class _Loop:
         bar = self._bar() if progress else None
         self.clock = _Clock(self.at.wall_s, self.at.eval_wall_s)
         try:
-            while self.at.chunk < self.total_chunks:
-                self._chunk(bar)
-                if stop_after_chunks is not None and self.done >= stop_after_chunks:
-                    break
+            with _StopOnSignal() as stop:
+                while self.at.chunk < self.total_chunks:
+                    self._chunk(bar)
+                    if stop.requested:
+                        raise KeyboardInterrupt
+                    if stop_after_chunks is not None and self.done >= stop_after_chunks:
+                        break
         except KeyboardInterrupt:
             self.log(f"\ninterrupted: saving a checkpoint at {self.at.env_steps} env steps")
             self.save()
@@ -392,7 +397,9 @@ class _Loop:
         return summary
 
     def save(self) -> None:
-        """Checkpoint the last committed chunk."""
+        """Checkpoint the last committed chunk (unless its scheduled checkpoint is already written)."""
+        if self.ckpt.latest() == self.at.env_steps:
+            return
         self.ckpt.save(self.at.env_steps, checkpoint_tree(self.state, self.with_pools), self.at.to_meta())
 
     def _bar(self) -> Any:
@@ -511,6 +518,38 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
 
 def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
+
+
+class _StopOnSignal:
+    """While the chunk loop runs, the first Ctrl-C or SIGTERM only asks it to stop after the chunk in flight
+    (its evaluation and checkpoint included); a second raises :class:`KeyboardInterrupt` at once.
+
+    An exception raised from a signal handler lands wherever the main thread is, inside a library's lock
+    included (TensorBoard's writer queue, say), and the save and close after it then wait on that lock
+    forever. A flag read between chunks stops at a clean point instead. Handlers can be set only from the
+    main thread; elsewhere (a run started in a worker thread) the flag stays unset and Ctrl-C acts as before.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.requested = False
+        self.previous: dict[int, Any] = {}
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self.previous[s] = signal.signal(s, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:  # asked twice: stop now
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __exit__(self, *exc: object) -> None:
+        for s, handler in self.previous.items():
+            signal.signal(s, handler)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -149,6 +149,36 @@ def test_ctrl_c_during_an_evaluation_keeps_the_chunk_out_and_the_resume_replays_
     _same_rows(_rows(ref_dir), _rows(d))
 
 
+@pytest.mark.parametrize("signals", [1, 2])
+def test_a_signal_in_a_chunk_stops_after_it_once_or_at_once_twice(
+    tmp_path, reference_run, monkeypatch, signals
+):
+    # Ctrl-C while chunk 2 runs (here: as its rows are built). Once: the chunk finishes, is committed and
+    # checkpointed (step 64 + 2 x 20). Twice: the second raises there, so chunk 2 is not committed and the
+    # checkpoint is chunk 1's. Either way the handlers are restored and the resume ends as the reference.
+    ref_dir, _ = reference_run
+    d = tmp_path / "r"
+    real, calls = train.stats_to_rows, []
+
+    def rows_then_sigint(stats):
+        calls.append(1)
+        if len(calls) == 2:
+            for _ in range(signals):
+                os.kill(os.getpid(), signal.SIGINT)
+        return real(stats)
+
+    monkeypatch.setattr(train, "stats_to_rows", rows_then_sigint)
+    assert run(tiny("train.checkpoint_every=60"), d, progress=False, log=lambda *_: None).interrupted
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    monkeypatch.setattr(train, "stats_to_rows", real)
+    saved = [int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit()]
+    want = 64 + (2 if signals == 1 else 1) * 20
+    assert max(saved) == want
+    assert [r["env_steps"] for r in read_metrics(d)] == [84, 104][: 3 - signals]
+    run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
+    _same_rows(_rows(ref_dir), _rows(d))
+
+
 def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
     # Pools left out of the checkpoints (over checkpoint_pools_max_mb): the resume refills them with random
     # transitions, whose steps are not training steps. Rows and the final step follow the chunk count either
