@@ -1,4 +1,5 @@
-"""Aggregates over the seeds of runs: mean and spread curves, and time to a threshold (pure NumPy).
+"""Aggregates over the seeds of runs: mean and spread curves, time to a threshold, and bootstrap intervals of
+both over seeds (pure NumPy).
 
 Input rows are ``metrics.csv`` rows as :func:`darcjax.runlog.read_metrics` returns them (dicts of floats), one
 row per seed per chunk, with at least ``env_steps``, ``seed`` and ``wall_s`` (seconds of training since the
@@ -146,6 +147,133 @@ def per_seed_summary(rows: Sequence[Mapping[str, Any]], key: str, last: int = 3)
     }
 
 
+def seed_matrix(rows: Sequence[Mapping[str, Any]], key: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(env_steps (S,), values (n, S), wall_s (n, S))``: ``key`` and ``wall_s`` of each of the n seeds
+    (increasing seed order) at each of the S env steps where any seed has a value of ``key``; NaN where a
+    seed has none."""
+    by_seed = rows_by_seed(rows)
+    steps = sorted({value(r, "env_steps") for r in rows if not math.isnan(value(r, key))})
+    col = {s: i for i, s in enumerate(steps)}
+    vals = np.full((len(by_seed), len(steps)), np.nan)
+    walls = np.full_like(vals, np.nan)
+    for i, seed_rows in enumerate(by_seed.values()):
+        for r in seed_rows:
+            v, j = value(r, key), col.get(value(r, "env_steps"))
+            if j is not None and not math.isnan(v):
+                vals[i, j], walls[i, j] = v, value(r, "wall_s")
+    return np.asarray(steps, np.float64), vals, walls
+
+
+def _resampled(
+    rows: Sequence[Mapping[str, Any]], key: str, threshold: float, resamples: int, rng: np.random.Generator
+) -> dict[str, np.ndarray]:
+    """Per bootstrap resample of the seeds (n drawn with replacement from the n): the env steps and wall
+    seconds at which the resample's seed mean first reaches ``threshold`` (inf: never) and its seed mean at
+    the last step. Each (resamples,)."""
+    steps, vals, walls = seed_matrix(rows, key)
+    n = vals.shape[0]
+    out = {k: np.empty(resamples) for k in ("env_steps", "wall_s", "final")}
+    block = max(1, 2_000_000 // max(1, n * steps.size))  # bounds the (block, n, S) temporaries
+    for start in range(0, resamples, block):
+        idx = rng.integers(0, n, (min(block, resamples - start), n))
+        v, w = vals[idx], walls[idx]  # (b, n, S)
+        present = ~np.isnan(v)
+        count = present.sum(axis=1)
+        mean = np.where(count > 0, np.where(present, v, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+        hit = mean >= threshold  # NaN compares False
+        first = hit.argmax(axis=1)
+        reached = hit.any(axis=1)
+        rows_at = np.arange(idx.shape[0])
+        wall_first = np.where(present, w, -np.inf)[rows_at, :, first].max(axis=1)
+        last = (count > 0).shape[1] - 1 - (count > 0)[:, ::-1].argmax(axis=1)
+        sl = slice(start, start + idx.shape[0])
+        out["env_steps"][sl] = np.where(reached, steps[first], np.inf)
+        out["wall_s"][sl] = np.where(reached, wall_first, np.inf)
+        out["final"][sl] = mean[rows_at, last]
+    return out
+
+
+def _interval(draws: np.ndarray, level: float) -> list[float | None]:
+    """The percentile interval of ``draws`` at ``level`` (values of the draws themselves, so an infinite
+    draw gives an infinite end, read None: not reached); NaN draws left out."""
+    d = draws[~np.isnan(draws)]
+    if not d.size:
+        return [None, None]
+    a = (1.0 - level) / 2.0
+    ends = np.quantile(d, [a, 1.0 - a], method="inverted_cdf")
+    return [None if not math.isfinite(e) else float(e) for e in ends]
+
+
+def bootstrap_seeds(
+    rows: Sequence[Mapping[str, Any]],
+    key: str = "eval_success_rate",
+    threshold: float = 0.9,
+    resamples: int = 4000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Percentile bootstrap over seeds of :func:`time_to_threshold`'s env steps, wall seconds and final seed
+    mean: the seeds are drawn with replacement ``resamples`` times and each draw's seed-mean curve read as
+    the whole run's is. Returns ``{"level", "resamples", "env_steps_ci": [lo, hi], "wall_s_ci": [lo, hi],
+    "final_ci": [lo, hi], "reached_share"}``; an end is None where the draws there never reach the threshold;
+    ``reached_share`` is the share of draws that reach it. With the 3-5 seeds of a run the interval is a rough
+    one (it can only take the values that subsets of those seeds give)."""
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    d = _resampled(rows, key, threshold, resamples, np.random.default_rng(seed))
+    return {
+        "level": level,
+        "resamples": resamples,
+        "env_steps_ci": _interval(d["env_steps"], level),
+        "wall_s_ci": _interval(d["wall_s"], level),
+        "final_ci": _interval(d["final"], level),
+        "reached_share": float(np.isfinite(d["env_steps"]).mean()),
+    }
+
+
+def _ratio(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a / b for times to a threshold (inf: never): a never and b reached is inf, a reached and b never is
+    0, both never is NaN (no ratio)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = a / b
+    r = np.where(np.isinf(a) & np.isfinite(b), np.inf, r)
+    r = np.where(np.isfinite(a) & np.isinf(b), 0.0, r)
+    return np.where(np.isinf(a) & np.isinf(b), np.nan, r)
+
+
+def bootstrap_ratio(
+    rows: Sequence[Mapping[str, Any]],
+    baseline: Sequence[Mapping[str, Any]],
+    key: str = "eval_success_rate",
+    threshold: float = 0.9,
+    resamples: int = 4000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """How much sooner (ratio < 1) or later ``rows`` reach ``threshold`` than ``baseline``: the ratio of
+    their seed means' env steps and wall seconds there, and its percentile bootstrap interval, the two
+    runs' seeds resampled independently (their seeds are not paired). Returns ``{"env_steps_ratio",
+    "wall_s_ratio", "env_steps_ratio_ci", "wall_s_ratio_ci", "level", "resamples", "undefined_share"}``; a
+    ratio is None where either run never reaches the threshold, an interval end None where it is infinite
+    (the run not reaching it while the baseline does); ``undefined_share``: the draws where neither
+    reaches it, left out. The time saved is 1 - ratio."""
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    rng = np.random.default_rng(seed)
+    a = _resampled(rows, key, threshold, resamples, rng)
+    b = _resampled(baseline, key, threshold, resamples, rng)
+    ta, tb = time_to_threshold(rows, key, threshold), time_to_threshold(baseline, key, threshold)
+    out: dict[str, Any] = {"level": level, "resamples": resamples}
+    for k in ("env_steps", "wall_s"):
+        both = ta[k] is not None and tb[k] is not None and tb[k] > 0
+        out[f"{k}_ratio"] = float(ta[k] / tb[k]) if both else None
+        r = _ratio(a[k], b[k])
+        out[f"{k}_ratio_ci"] = _interval(r, level)
+        if k == "env_steps":
+            out["undefined_share"] = float(np.isnan(r).mean())
+    return out
+
+
 def threshold_table(
     runs: Mapping[str, Sequence[Mapping[str, Any]]], key: str = "eval_success_rate", threshold: float = 0.9
 ) -> list[dict[str, Any]]:
@@ -177,10 +305,13 @@ def format_threshold_table(table: Sequence[Mapping[str, Any]], key: str = "eval_
 
 __all__ = [
     "SPREADS",
+    "bootstrap_ratio",
+    "bootstrap_seeds",
     "format_threshold_table",
     "per_seed_summary",
     "rows_by_seed",
     "seed_curves",
+    "seed_matrix",
     "threshold_table",
     "time_to_threshold",
     "wall_at",

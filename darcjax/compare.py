@@ -11,6 +11,14 @@ values, and the mean and standard deviation over seeds of each seed's mean over 
 evaluations. ``--plot`` draws the seed-mean curves with their min-max band. Training wall seconds
 exclude compilation and include evaluation.
 
+``--ci LEVEL`` (0.95, say) adds a percentile bootstrap interval over seeds to the env steps and wall
+seconds to the threshold and to the final seed mean; ``--baseline LABEL`` adds each run's ratio of env steps
+and wall seconds to the threshold against that run's (the time saved is 1 - ratio), with its interval when
+``--ci`` is given (the two runs' seeds resampled independently). ``--resamples`` (default 4000) draws;
+``--ci-seed`` fixes them. With the 3-5 seeds of a run these intervals are rough.
+
+    python -m darcjax.compare runs/darc runs/peemef_darc --threshold 0.9 --ci 0.95 --baseline darc
+
 Runs given one label in ``--labels`` are pooled as one arm's seeds, for seeds trained as separate programs
 (``--set train.seed=S`` picks the first); their seed numbers must differ and they must log ``--key`` at
 the same env steps (finished runs of one config). A pooled arm's wall seconds at a step are its slowest
@@ -46,24 +54,87 @@ def compare(
     key: str = "eval_success_rate",
     threshold: float = 0.9,
     last: int = 3,
+    ci: float | None = None,
+    baseline: str | None = None,
+    resamples: int = 4000,
+    ci_seed: int = 0,
 ) -> list[dict[str, Any]]:
     """One dict per labelled run: :func:`darcjax.analysis.time_to_threshold` of the seed mean, plus
     ``seeds``, ``per_seed_env_steps`` (:func:`per_seed_steps`), ``seeds_reached`` (how many of them reach
-    the threshold) and :func:`darcjax.analysis.per_seed_summary` over the last ``last`` evaluations."""
+    the threshold) and :func:`darcjax.analysis.per_seed_summary` over the last ``last`` evaluations; with
+    ``ci`` (a level), ``bootstrap`` (:func:`darcjax.analysis.bootstrap_seeds`); with ``baseline`` (a label of
+    ``runs``), ``vs_baseline`` (:func:`darcjax.analysis.bootstrap_ratio`, at level ``ci`` or 0.95)."""
+    if baseline is not None and baseline not in runs:
+        raise ValueError(f"baseline {baseline!r} is not one of the runs ({', '.join(runs)})")
+    boot = {"key": key, "threshold": threshold, "resamples": resamples, "seed": ci_seed}
     out = []
     for row in analysis.threshold_table(runs, key, threshold):
         rows = runs[row["run"]]
         steps = per_seed_steps(rows, key, threshold)
-        out.append(
-            {
-                **row,
-                "seeds": len(steps),
-                "per_seed_env_steps": steps,
-                "seeds_reached": sum(s is not None for s in steps),
-                **analysis.per_seed_summary(rows, key, last),
+        entry = {
+            **row,
+            "seeds": len(steps),
+            "per_seed_env_steps": steps,
+            "seeds_reached": sum(s is not None for s in steps),
+            **analysis.per_seed_summary(rows, key, last),
+        }
+        if ci is not None:
+            entry["bootstrap"] = analysis.bootstrap_seeds(rows, level=ci, **boot)
+        if baseline is not None:
+            entry["vs_baseline"] = {
+                "baseline": baseline,
+                **analysis.bootstrap_ratio(rows, runs[baseline], level=ci or 0.95, **boot),
             }
-        )
+        out.append(entry)
     return out
+
+
+def format_intervals(table: Sequence[Mapping[str, Any]]) -> str:
+    """Markdown: the bootstrap intervals and baseline ratios of :func:`compare` rows (those it has). An
+    interval end that never reaches the threshold reads ``not reached`` (a ratio's: ``inf``)."""
+
+    def num(v: float | None, fmt: str, none: str = "-") -> str:
+        return none if v is None else format(v, fmt)
+
+    def ci(pair: Sequence[float | None], fmt: str, none: str) -> str:
+        return f"[{num(pair[0], fmt, none)}, {num(pair[1], fmt, none)}]"
+
+    def saved(point: float | None, pair: Sequence[float | None]) -> str:
+        # 1 - ratio: the interval's ends swap, an infinite ratio is no saving at all
+        lo = "-inf" if pair[1] is None else f"{1 - pair[1]:.0%}"
+        hi = "-" if pair[0] is None else f"{1 - pair[0]:.0%}"
+        return f"{'-' if point is None else f'{1 - point:.0%}'} [{lo}, {hi}]"
+
+    first = table[0] if table else {}
+    head, rule = "| run |", "| --- |"
+    if "bootstrap" in first:
+        lvl = f"{first['bootstrap']['level']:.0%}"
+        head += f" env steps to threshold, {lvl} CI | wall s, {lvl} CI | final, {lvl} CI | draws reaching |"
+        rule += " ---: | ---: | ---: | ---: |"
+    if "vs_baseline" in first:
+        base = first["vs_baseline"]["baseline"]
+        head += f" env steps / {base}'s (CI) | wall s / {base}'s (CI) | wall time saved (CI) |"
+        rule += " ---: | ---: | ---: |"
+    lines = [head, rule]
+    for t in table:
+        cells = [t["run"]]
+        if "bootstrap" in t:
+            b = t["bootstrap"]
+            cells += [
+                ci(b["env_steps_ci"], ",.0f", "not reached"),
+                ci(b["wall_s_ci"], ".1f", "not reached"),
+                ci(b["final_ci"], ".3f", "-"),
+                f"{b['reached_share']:.0%}",
+            ]
+        if "vs_baseline" in t:
+            v = t["vs_baseline"]
+            cells += [
+                f"{num(v['env_steps_ratio'], '.2f')} {ci(v['env_steps_ratio_ci'], '.2f', 'inf')}",
+                f"{num(v['wall_s_ratio'], '.2f')} {ci(v['wall_s_ratio_ci'], '.2f', 'inf')}",
+                saved(v["wall_s_ratio"], v["wall_s_ratio_ci"]),
+            ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
@@ -99,11 +170,21 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--last", type=int, default=3, help="evaluations per seed averaged at the end (default: %(default)s)"
     )
+    p.add_argument("--ci", type=float, help="add bootstrap intervals over seeds at this level (0.95, say)")
+    p.add_argument("--baseline", help="a run's label: add every run's time-to-threshold ratio against it")
+    p.add_argument("--resamples", type=int, default=4000, help="bootstrap draws (default: %(default)s)")
+    p.add_argument(
+        "--ci-seed", type=int, default=0, help="seed of the bootstrap draws (default: %(default)s)"
+    )
     p.add_argument("--plot", help="write the seed-mean curves to this image file")
     p.add_argument("--json", help="write the table as JSON to this file")
     args = p.parse_args(argv)
     if args.last < 1:
         p.error(f"--last must be at least 1 (got {args.last})")
+    if args.ci is not None and not 0.0 < args.ci < 1.0:
+        p.error(f"--ci must be a level between 0 and 1, 0.95 say (got {args.ci})")
+    if args.resamples < 1:
+        p.error(f"--resamples must be at least 1 (got {args.resamples})")
     if not math.isfinite(args.threshold):
         p.error(f"--threshold must be a finite number (got {args.threshold})")
     if args.json and (why := cli.output_file_problem(args.json)) is not None:
@@ -115,6 +196,8 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"{len(labels)} labels for {len(args.runs)} runs")
     if not args.labels and len(set(labels)) != len(labels):
         p.error(f"two runs share a label ({', '.join(labels)}); give --labels")
+    if args.baseline is not None and args.baseline not in labels:
+        p.error(f"--baseline {args.baseline!r} is not one of the labels ({', '.join(dict.fromkeys(labels))})")
     runs: dict[str, list] = {}
     seeds_of: dict[str, dict[int, str]] = {}
     logged_at: dict[str, tuple[str, list[float]]] = {}
@@ -148,8 +231,13 @@ def main(argv: list[str] | None = None) -> int:
                 f"{steps[-1] if steps else '-'}); pool finished runs of one config"
             )
         runs.setdefault(label, []).extend(rows)
-    table = compare(runs, args.key, args.threshold, args.last)
+    table = compare(
+        runs, args.key, args.threshold, args.last, args.ci, args.baseline, args.resamples, args.ci_seed
+    )
     print(format_table(table, args.key))
+    if args.ci is not None or args.baseline is not None:
+        print()
+        print(format_intervals(table))
     if args.json:
         cli.write_output(args.json, json.dumps(table, indent=1))
     if args.plot:

@@ -15,6 +15,7 @@ it over).
 from __future__ import annotations
 
 import dataclasses
+import os
 import signal
 import sys
 import threading
@@ -546,6 +547,8 @@ class _StopOnSignal:
         if self.requested:  # asked twice: stop now
             raise KeyboardInterrupt
         self.requested = True
+        # os.write, not print: the handler may run inside a print to the same stream.
+        os.write(2, b"\nstopping after the chunk in flight, then saving a checkpoint (again to stop now)\n")
 
     def __exit__(self, *exc: object) -> None:
         for s, handler in self.previous.items():

@@ -26,9 +26,10 @@ from darcjax.parallel import DATA_AXIS  # noqa: E402
 
 OBS, ACT = 6, 2
 ALGOS = ("darc", "td3", "ddpg", "da_ddpg")
-DEVICE_ALGOS = ("darc", "ddpg")
-"""Checked on 4 real devices too (the shared gradient step of two actors and of one; each agent costs a
-compile of a minute on a 2-core machine)."""
+DEVICE_ALGOS = ("darc",)
+"""Checked on 4 real devices too (DARC: two actors and two critics through the gradient step every agent
+shares; the other three agents are checked on the emulated shards only, as each agent costs a compile of
+about a minute on a 2-core machine)."""
 SMALL = {"actor_hidden": (16, 16), "critic_hidden": (16, 16, 16), "batch_size": 32}
 UPDATES = 2  # TD3 steps its actor on the 2nd
 
@@ -196,8 +197,10 @@ def main(out: Path) -> None:
     compile_cache.enable(out / "jax-cache")
     result = {"devices": jax.device_count()}
     result["updates"] = [split_update(a, 4, "devices") for a in DEVICE_ALGOS]
-    result["warmup"] = _threshold_after_warmup(4)
     result.update(_runs(out))
+    result["warmup"] = _threshold_after_warmup(
+        4
+    )  # after the runs: their init and warm-up programs are cached
     (out / "result.json").write_text(json.dumps(result, indent=1))
 
 

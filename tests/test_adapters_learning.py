@@ -107,7 +107,7 @@ def test_brax_ppo_beats_random(tmp_path):
 # --- Stable-Baselines3 TD3 through the Gymnasium adapter -------------------------------------------------
 
 TD3_SEED = 0
-TD3_STEPS = 10_000
+TD3_STEPS = 5_000
 GYM_FIELDS = dict(max_steps=150, goal_distance=(1.5, 3.0), max_angular_velocity=0.6)
 """The PPO test's task (quick.yaml's angular range of 0.6 rad/s and the TASK fields) as overrides."""
 GYM_TASKS = 64
@@ -133,10 +133,15 @@ def first_episodes(venv, policy, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.slow
 def test_sb3_td3_beats_random():
-    """Measured on this setting with seed 0 only (10,000 env steps, one gradient step each after 1,000;
-    about 120 s of CPU on a loaded 2-core CPU, training 126 s of it wall): greedy success 0.92 against
-    random's 0.03 on 64 tasks, paired return gain 1677 (standard error 58). Other seeds are not measured,
-    so the margins are the PPO test's: a gain of 300 (a fifth of the measured one) and 4 standard errors."""
+    """Measured on this setting with seeds 0, 1, 2 on 64 tasks (random's greedy success 0.03), one gradient
+    step per env step after 1,000, one torch thread on a 2-core CPU:
+
+    - 5,000 env steps (the test; 52-90 s each): success 0.30, 0.14, 0.09; paired return gain 1184, 993,
+      560 (standard errors 56, 50, 38);
+    - 10,000 env steps (95 s each, idle machine): success 0.92, 0.86, 0.88; gains 1677, 1686, 1673 (SE 57-58).
+
+    The margins are the PPO test's: a gain of 300 (about half of the weakest 5,000-step seed's) and 4
+    standard errors, and a success rate at least the random policy's."""
     pytest.importorskip("stable_baselines3")
     gymnasium = pytest.importorskip("gymnasium")
     import torch

@@ -118,3 +118,56 @@ def test_runs_with_one_label_pool_their_seeds(tmp_path, capsys):
         compare.main([str(tmp_path / "s0"), str(tmp_path / "short"), "--labels", "arm", "arm"])
     assert e.value.code == 2
     assert "different env steps" in capsys.readouterr().err
+
+
+def test_bootstrap_intervals_and_the_ratio_to_a_baseline(tmp_path, capsys):
+    # fast: seed 0 holds 1.0 from step 200, seed 1 from step 400. Its seed draws (with replacement) are
+    # {0, 0} (p 1/4: the mean reaches 0.9 at 200), {0, 1} or {1, 0} (p 1/2: at 400), {1, 1} (p 1/4: at 400),
+    # so the 95% interval of the steps is [200, 400] and 1/4 of the draws reach it at 200.
+    # slow: both seeds reach 1.0 at step 500 only; never: no seed reaches 0.9.
+    fast = _rows(
+        {0: [(100, 0.0), (200, 1.0), (300, 1.0), (400, 1.0), (500, 1.0)]}
+        | {1: [(100, 0.0), (200, 0.0), (300, 0.0), (400, 1.0), (500, 1.0)]}
+    )
+    slow = _rows({s: [(100, 0.0), (200, 0.0), (300, 0.0), (400, 0.0), (500, 1.0)] for s in (0, 1)})
+    never = _rows({s: [(100, 0.0), (200, 0.2), (300, 0.4), (400, 0.4), (500, 0.5)] for s in (0, 1)})
+    for name, rows in (("fast", fast), ("slow", slow), ("never", never)):
+        _write(tmp_path / name, rows)
+    out = tmp_path / "t.json"
+    args = [str(tmp_path / n) for n in ("fast", "slow", "never")]
+    args += ["--ci", "0.95", "--baseline", "slow", "--resamples", "20000", "--json", str(out)]
+    assert compare.main(args) == 0
+    tf, ts, tn = json.loads(out.read_text())
+    b = tf["bootstrap"]
+    assert b["env_steps_ci"] == [200, 400] and b["final_ci"] == [1.0, 1.0] and b["reached_share"] == 1.0
+    assert b["wall_s_ci"] == pytest.approx([2.0, 4.0])
+    assert tn["bootstrap"]["env_steps_ci"] == [None, None] and tn["bootstrap"]["reached_share"] == 0.0
+    assert tn["bootstrap"]["final_ci"] == pytest.approx([0.5, 0.5])
+    # against slow (500 in every draw): the seed mean's 400 / 500 = 0.8, draws 200 / 500 and 400 / 500
+    v = tf["vs_baseline"]
+    assert v["baseline"] == "slow" and v["env_steps_ratio"] == pytest.approx(0.8)
+    assert v["env_steps_ratio_ci"] == pytest.approx([0.4, 0.8]) and v["wall_s_ratio_ci"] == pytest.approx(
+        [0.4, 0.8]
+    )
+    assert ts["vs_baseline"]["env_steps_ratio"] == 1.0 and ts["vs_baseline"]["env_steps_ratio_ci"] == [
+        1.0,
+        1.0,
+    ]
+    # never reaching while the baseline does: no ratio, an infinite interval
+    assert tn["vs_baseline"]["env_steps_ratio"] is None and tn["vs_baseline"]["env_steps_ratio_ci"] == [
+        None,
+        None,
+    ]
+    text = capsys.readouterr().out
+    assert "[200, 400]" in text and "20% [20%, 60%]" in text  # fast saves 1 - 0.8 of slow's wall time
+    assert "[inf, inf]" in text
+    # the same draws with the same --ci-seed, other draws with another
+    assert compare.main(args) == 0
+    assert json.loads(out.read_text())[0]["bootstrap"] == b
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "fast"), "--baseline", "nope"])
+    assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:
+        compare.main([str(tmp_path / "fast"), "--ci", "95"])
+    assert e.value.code == 2
+    assert "--ci must be a level" in capsys.readouterr().err

@@ -190,12 +190,8 @@ def four_devices(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def one_device_run(tmp_path_factory):
-    from darcjax.train import run
-
-    d = tmp_path_factory.mktemp("dp1") / "run"
-    run(cfglib.load(ROOT / "configs" / "quick.yaml", TINY), d, progress=False, log=lambda *_: None)
-    return d
+def one_device_run(tiny_finished):
+    return tiny_finished
 
 
 @pytest.mark.slow

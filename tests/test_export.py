@@ -17,7 +17,6 @@ from darcjax.algo import make_agent
 from darcjax.config import Config
 from darcjax.deploy import ExportError, load_policy, read_spec
 from darcjax.export import export_agent, main, policy_tensors, sim_to_sim
-from darcjax.train import run
 
 ROOT = Path(__file__).parent.parent
 N_OBS = 4096
@@ -129,10 +128,8 @@ def test_single_actor_algorithms_have_no_second_actor():
 
 
 @pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("run") / "run"
-    run(cfglib.load(ROOT / "configs" / "quick.yaml", TINY), d, progress=False, log=lambda *_: None)
-    return d
+def tiny_run(tiny_finished):
+    return tiny_finished
 
 
 @pytest.fixture(scope="module")

@@ -32,12 +32,10 @@ def quiet(*_):
     return None
 
 
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory):
+@pytest.fixture
+def finished(tiny_finished):
     """A finished tiny run: checkpoints at 84, 104, 124 and 144 env steps, a best one, eval.json."""
-    d = tmp_path_factory.mktemp("finished") / "run"
-    train.run(tiny(), d, progress=False, log=quiet)
-    return d
+    return tiny_finished
 
 
 def snapshot(root):
@@ -512,7 +510,7 @@ KILLS = [  # (where, at its n-th occurrence): see tests/_killpoint.py
 
 @pytest.mark.slow
 @pytest.mark.parametrize(("point", "n"), KILLS, ids=[p for p, _ in KILLS])
-def test_a_kill_then_resume_ends_as_the_uninterrupted_run(point, n, finished, tmp_path):
+def test_a_kill_then_resume_ends_as_the_uninterrupted_run(point, n, finished, tmp_path, capfd):
     import subprocess
     import sys
 
@@ -527,14 +525,9 @@ def test_a_kill_then_resume_ends_as_the_uninterrupted_run(point, n, finished, tm
         timeout=900,
     )
     assert killed.returncode == -9, killed.stderr[-2000:]
-    resumed = subprocess.run(
-        [sys.executable, "-m", "darcjax.train", "--resume", str(d)],
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
-    assert "Traceback" not in resumed.stderr
+    # The resume runs in this process (the command's main, as `python -m darcjax.train --resume` runs it):
+    # what it reads is only what the killed process left on disk.
+    assert train.main(["--resume", str(d)]) == 0, capfd.readouterr().err[-2000:]
     _same_rows(_rows(finished), _rows(d))
     a, b = (json.loads((x / "eval.json").read_text()) for x in (finished, d))
     assert a["final"] == b["final"] and a["best"]["env_steps"] == b["best"]["env_steps"]

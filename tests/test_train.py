@@ -48,11 +48,10 @@ def _same_first_chunk(a, b):
     _same_rows(a[:1], b[:1])
 
 
-@pytest.fixture(scope="module")
-def reference_run(tmp_path_factory):
-    d = tmp_path_factory.mktemp("ref") / "run"
-    result = run(tiny(), d, progress=False, log=lambda *_: None)
-    return d, result
+@pytest.fixture
+def reference_run(tiny_finished):
+    """(run folder, None): the uninterrupted tiny run (``tiny()``) that the resumes must reproduce."""
+    return tiny_finished, None
 
 
 @pytest.mark.parametrize("algo", ["darc", "td3", "ddpg", "da_ddpg"])
@@ -151,7 +150,7 @@ def test_ctrl_c_during_an_evaluation_keeps_the_chunk_out_and_the_resume_replays_
 
 @pytest.mark.parametrize("signals", [1, 2])
 def test_a_signal_in_a_chunk_stops_after_it_once_or_at_once_twice(
-    tmp_path, reference_run, monkeypatch, signals
+    tmp_path, reference_run, monkeypatch, capfd, signals
 ):
     # Ctrl-C while chunk 2 runs (here: as its rows are built). Once: the chunk finishes, is committed and
     # checkpointed (step 64 + 2 x 20). Twice: the second raises there, so chunk 2 is not committed and the
@@ -170,13 +169,15 @@ def test_a_signal_in_a_chunk_stops_after_it_once_or_at_once_twice(
     monkeypatch.setattr(train, "stats_to_rows", rows_then_sigint)
     assert run(tiny("train.checkpoint_every=60"), d, progress=False, log=lambda *_: None).interrupted
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert "stopping after the chunk in flight" in capfd.readouterr().err  # said at the first signal
     monkeypatch.setattr(train, "stats_to_rows", real)
     saved = [int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit()]
     want = 64 + (2 if signals == 1 else 1) * 20
     assert max(saved) == want
     assert [r["env_steps"] for r in read_metrics(d)] == [84, 104][: 3 - signals]
-    run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
-    _same_rows(_rows(ref_dir), _rows(d))
+    if signals == 1:  # (the resume of chunk 1's checkpoint is the evaluation test's above)
+        run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
+        _same_rows(_rows(ref_dir), _rows(d))
 
 
 def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
@@ -198,14 +199,17 @@ def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, re
     assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == want
 
 
-def test_a_pool_smaller_than_the_run_is_pointed_out(tmp_path):
-    # TINY: 16 warm-up iterations x 4 envs + 4 chunks x 5 iterations x 4 envs = 144 transitions per seed
+def test_a_pool_smaller_than_the_run_is_pointed_out():
+    # TINY: 16 warm-up iterations x 4 envs + 4 chunks x 5 iterations x 4 envs = 144 transitions per seed.
+    # The note is part of what a run logs before it compiles (train._describe).
+    from darcjax.trainer import make_trainer
+
     lines = []
-    run(tiny("pools.ordinary_capacity=143"), tmp_path / "a", progress=False, log=lines.append)
+    train._describe(make_trainer(tiny("pools.ordinary_capacity=143")), 1, lines.append)
     assert [x for x in lines if "144 transitions per seed" in x and "ordinary_capacity 143" in x]
     lines.clear()
-    run(tiny("pools.ordinary_capacity=144"), tmp_path / "b", progress=False, log=lines.append)
-    assert not [x for x in lines if "overwritten" in x]
+    train._describe(make_trainer(tiny("pools.ordinary_capacity=144")), 1, lines.append)
+    assert lines and not [x for x in lines if "overwritten" in x]
 
 
 def test_an_infinite_threshold_is_not_a_fault(tmp_path):
@@ -332,12 +336,24 @@ def test_four_cpu_devices_give_the_per_seed_results_of_separate_runs(tmp_path, r
         (["--seeds", "200", "--set", "pools.max_memory_gb=0.01"], "pools.max_memory_gb"),
     ],
 )
-def test_bad_input_is_one_line_status_2_and_writes_nothing(tmp_path, args, pattern):
-    p = _cli(args, cwd=tmp_path, timeout=120)
-    assert p.returncode == 2
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1 and pattern in lines[0], p.stderr
+def test_bad_input_is_one_line_status_2_and_writes_nothing(tmp_path, monkeypatch, capfd, args, pattern):
+    # The command's main in this process (argparse's refusals exit through SystemExit), run in an empty folder.
+    monkeypatch.chdir(tmp_path)
+    rc, err = _main_here(args, capfd)
+    assert rc == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and pattern in lines[0], err
     assert list(tmp_path.iterdir()) == []
+
+
+def _main_here(args, capfd):
+    """(exit status, stderr) of ``python -m darcjax.train ARGS`` run as ``train.main`` in this process."""
+    capfd.readouterr()
+    try:
+        rc = train.main(args)
+    except SystemExit as e:
+        rc = e.code
+    return rc, capfd.readouterr().err
 
 
 def test_existing_run_folder_without_resume_is_refused(tmp_path):
@@ -348,56 +364,17 @@ def test_existing_run_folder_without_resume_is_refused(tmp_path):
     assert [f.name for f in (tmp_path / "r").iterdir()] == ["keep.txt"]
 
 
-def test_non_finite_stops_with_a_clear_message(tmp_path):
+def test_non_finite_stops_with_a_clear_message(tmp_path, capfd):
     d = tmp_path / "r"
-    p = _cli(
-        [
-            "--config",
-            str(ROOT / "configs/quick.yaml"),
-            *_sets("agent.critic_lr=1e30", "agent.actor_lr=1e30"),
-            "--out",
-            str(d),
-        ]
-    )
-    assert p.returncode == 3, p.stderr
-    assert "non-finite" in p.stderr and "env step" in p.stderr and "start a new run" in p.stderr
-    assert not (d / "eval.json").exists()
-
-
-def test_sigkill_then_resume_continues_from_the_last_complete_checkpoint(tmp_path, reference_run):
-    ref_dir, _ = reference_run
-    d = tmp_path / "r"
-    cmd = [
-        sys.executable,
-        "-m",
-        "darcjax.train",
+    args = [
         "--config",
         str(ROOT / "configs/quick.yaml"),
-        *_sets("train.total_env_steps=400", "train.eval_every=0", "train.checkpoint_every=20"),
-        "--out",
-        str(d),
+        *_sets("agent.critic_lr=1e30", "agent.actor_lr=1e30"),
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.time() + 300
-    while time.time() < deadline:
-        done = (
-            [p for p in (d / "checkpoints").glob("*") if p.name.isdigit()]
-            if (d / "checkpoints").exists()
-            else []
-        )
-        if len(done) >= 2:
-            break
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert len(done) >= 2, "no checkpoint written before the deadline"
-    p = _cli(["--resume", str(d)])
-    assert p.returncode == 0, p.stderr
-    assert "resumed" in p.stdout
-    rows = read_metrics(d)
-    steps = [r["env_steps"] for r in rows]
-    assert steps == sorted(steps) and len(set(steps)) == len(steps)
-    assert json.loads((d / "eval.json").read_text())["final"]["env_steps"] == steps[-1]
+    rc, err = _main_here([*args, "--out", str(d)], capfd)
+    assert rc == 3, err
+    assert "non-finite" in err and "env step" in err and "start a new run" in err
+    assert not (d / "eval.json").exists()
 
 
 def test_sigterm_mid_training_saves_a_checkpoint_then_resume_finishes(tmp_path, reference_run):
@@ -419,8 +396,7 @@ def test_sigterm_mid_training_saves_a_checkpoint_then_resume_finishes(tmp_path, 
     assert "interrupted: saving a checkpoint" in out + err
     saved = sorted(int(p.name) for p in (d / "checkpoints").glob("*") if p.name.isdigit())
     assert saved and saved[-1] < 400
-    p = _cli(["--resume", str(d)])
-    assert p.returncode == 0, p.stderr
+    assert train.main(["--resume", str(d)]) == 0  # the resume in this process: only the folder carries over
     steps = [r["env_steps"] for r in read_metrics(d)]
     assert steps == sorted(steps) and len(set(steps)) == len(steps) and steps[-1] >= 400
 
