@@ -1,7 +1,8 @@
-"""Test-wide settings: a persistent XLA compilation cache shared by the test processes (and the command-line
-runs they start), so identical programs compile once per test session, and a start-bank cache of their own
-(never the user's ``~/.cache/darcjax``), and one finished tiny run per test process that the train, faults,
-export and data-parallel tests read (none writes into it: they copy it first)."""
+"""Test-wide settings: a persistent XLA compilation cache shared by the test processes and the command-line
+runs they start (through ``DARCJAX_COMPILE_CACHE``), so identical programs compile once per test session; a
+start-bank cache of their own (never the user's ``~/.cache/darcjax``); and one finished tiny run per test
+process that the train, faults, export and data-parallel tests read (none writes into it: they copy it
+first)."""
 
 import os
 import tempfile
@@ -13,6 +14,9 @@ import pytest
 CACHE = Path(os.environ.get("DARCJAX_TEST_JAX_CACHE", Path(tempfile.gettempdir()) / "darcjax-test-jax-cache"))
 CACHE.mkdir(parents=True, exist_ok=True)
 os.environ["JAX_COMPILATION_CACHE_DIR"] = str(CACHE)
+# The command-line runs the tests start read and write the same folder (not the user's compile cache): a
+# program compiled in the test process is read back by a command that builds it again.
+os.environ["DARCJAX_COMPILE_CACHE"] = str(CACHE)
 BANKS = Path(
     os.environ.get("DARCJAX_TEST_BANK_CACHE", Path(tempfile.gettempdir()) / "darcjax-test-bank-cache")
 )
