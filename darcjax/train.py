@@ -529,6 +529,7 @@ class _StopOnSignal:
     included (TensorBoard's writer queue, say), and the save and close after it then wait on that lock
     forever. A flag read between chunks stops at a clean point instead. Handlers can be set only from the
     main thread; elsewhere (a run started in a worker thread) the flag stays unset and Ctrl-C acts as before.
+    A signal the process was started ignoring (``nohup``, a background job's SIGINT) stays ignored.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -540,7 +541,8 @@ class _StopOnSignal:
     def __enter__(self) -> _StopOnSignal:
         if threading.current_thread() is threading.main_thread():
             for s in self.SIGNALS:
-                self.previous[s] = signal.signal(s, self._handle)
+                if signal.getsignal(s) is not signal.SIG_IGN:
+                    self.previous[s] = signal.signal(s, self._handle)
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:

@@ -152,23 +152,25 @@ def test_ctrl_c_during_an_evaluation_keeps_the_chunk_out_and_the_resume_replays_
 def test_a_signal_in_a_chunk_stops_after_it_once_or_at_once_twice(
     tmp_path, reference_run, monkeypatch, capfd, signals
 ):
-    # Ctrl-C while chunk 2 runs (here: as its rows are built). Once: the chunk finishes, is committed and
-    # checkpointed (step 64 + 2 x 20). Twice: the second raises there, so chunk 2 is not committed and the
-    # checkpoint is chunk 1's. Either way the handlers are restored and the resume ends as the reference.
+    # A scheduler's SIGTERM while chunk 2 runs (here: as its rows are built; SIGTERM, not SIGINT, which a
+    # test run in the background may have ignored from its start). Once: the chunk finishes, is committed
+    # and checkpointed (step 64 + 2 x 20). Twice: the second raises there, so chunk 2 is not committed and
+    # the checkpoint is chunk 1's. Either way the handlers are restored and the resume ends as the reference.
     ref_dir, _ = reference_run
     d = tmp_path / "r"
     real, calls = train.stats_to_rows, []
 
-    def rows_then_sigint(stats):
+    def rows_then_sigterm(stats):
         calls.append(1)
         if len(calls) == 2:
             for _ in range(signals):
-                os.kill(os.getpid(), signal.SIGINT)
+                os.kill(os.getpid(), signal.SIGTERM)
         return real(stats)
 
-    monkeypatch.setattr(train, "stats_to_rows", rows_then_sigint)
+    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr(train, "stats_to_rows", rows_then_sigterm)
     assert run(tiny("train.checkpoint_every=60"), d, progress=False, log=lambda *_: None).interrupted
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
     assert "stopping after the chunk in flight" in capfd.readouterr().err  # said at the first signal
     monkeypatch.setattr(train, "stats_to_rows", real)
     saved = [int(p.name) for p in (d / "checkpoints").iterdir() if p.name.isdigit()]
@@ -178,6 +180,19 @@ def test_a_signal_in_a_chunk_stops_after_it_once_or_at_once_twice(
     if signals == 1:  # (the resume of chunk 1's checkpoint is the evaluation test's above)
         run(cfglib.load(d / "config.yaml"), d, resume=True, progress=False, log=lambda *_: None)
         _same_rows(_rows(ref_dir), _rows(d))
+
+
+def test_a_signal_ignored_from_the_start_stays_ignored_in_the_chunk_loop():
+    # nohup or a shell's background job starts the process with SIGINT ignored: the loop leaves it so.
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    term = signal.getsignal(signal.SIGTERM)
+    try:
+        with train._StopOnSignal() as stop:
+            assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) == stop._handle
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and signal.getsignal(signal.SIGTERM) is term
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
