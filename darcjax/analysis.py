@@ -172,6 +172,12 @@ def _resampled(
     the last step. Each (resamples,)."""
     steps, vals, walls = seed_matrix(rows, key)
     n = vals.shape[0]
+    if not steps.size:  # no value of ``key`` at all: no draw reaches the threshold or has a final value
+        return {
+            "env_steps": np.full(resamples, np.inf),
+            "wall_s": np.full(resamples, np.inf),
+            "final": np.full(resamples, np.nan),
+        }
     out = {k: np.empty(resamples) for k in ("env_steps", "wall_s", "final")}
     block = max(1, 2_000_000 // max(1, n * steps.size))  # bounds the (block, n, S) temporaries
     for start in range(0, resamples, block):
@@ -179,13 +185,14 @@ def _resampled(
         v, w = vals[idx], walls[idx]  # (b, n, S)
         present = ~np.isnan(v)
         count = present.sum(axis=1)
-        mean = np.where(count > 0, np.where(present, v, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+        has = count > 0  # (b, S): some drawn seed has a value there
+        mean = np.where(has, np.where(present, v, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
         hit = mean >= threshold  # NaN compares False
         first = hit.argmax(axis=1)
         reached = hit.any(axis=1)
         rows_at = np.arange(idx.shape[0])
         wall_first = np.where(present, w, -np.inf)[rows_at, :, first].max(axis=1)
-        last = (count > 0).shape[1] - 1 - (count > 0)[:, ::-1].argmax(axis=1)
+        last = steps.size - 1 - has[:, ::-1].argmax(axis=1)
         sl = slice(start, start + idx.shape[0])
         out["env_steps"][sl] = np.where(reached, steps[first], np.inf)
         out["wall_s"][sl] = np.where(reached, wall_first, np.inf)

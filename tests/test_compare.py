@@ -164,6 +164,15 @@ def test_bootstrap_intervals_and_the_ratio_to_a_baseline(tmp_path, capsys):
     # the same draws with the same --ci-seed, other draws with another
     assert compare.main(args) == 0
     assert json.loads(out.read_text())[0]["bootstrap"] == b
+    # a run that never evaluated (its column all NaN): no interval, no ratio, and no crash
+    _write(tmp_path / "unevaluated", _rows({0: [(100, NAN), (200, NAN)]}))
+    assert compare.main([str(tmp_path / "unevaluated"), str(tmp_path / "slow"), *args[3:]]) == 0
+    tu = json.loads(out.read_text())[0]
+    assert tu["bootstrap"]["env_steps_ci"] == [None, None] and tu["bootstrap"]["final_ci"] == [None, None]
+    assert tu["vs_baseline"]["env_steps_ratio"] is None and tu["vs_baseline"]["env_steps_ratio_ci"] == [
+        None,
+        None,
+    ]
     with pytest.raises(SystemExit) as e:
         compare.main([str(tmp_path / "fast"), "--baseline", "nope"])
     assert e.value.code == 2
