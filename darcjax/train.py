@@ -521,6 +521,14 @@ def _interrupt(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt
 
 
+def _take_signal(signum: int, handler: Any) -> Any:
+    """Install ``handler`` for ``signum`` and return the one it replaced; None (nothing installed) where the
+    process was started ignoring that signal (``nohup``, a background job's SIGINT): it stays ignored."""
+    if signal.getsignal(signum) is signal.SIG_IGN:
+        return None
+    return signal.signal(signum, handler)
+
+
 class _StopOnSignal:
     """While the chunk loop runs, the first Ctrl-C or SIGTERM only asks it to stop after the chunk in flight
     (its evaluation and checkpoint included); a second raises :class:`KeyboardInterrupt` at once.
@@ -541,8 +549,8 @@ class _StopOnSignal:
     def __enter__(self) -> _StopOnSignal:
         if threading.current_thread() is threading.main_thread():
             for s in self.SIGNALS:
-                if signal.getsignal(s) is not signal.SIG_IGN:
-                    self.previous[s] = signal.signal(s, self._handle)
+                if (previous := _take_signal(s, self._handle)) is not None:
+                    self.previous[s] = previous
         return self
 
     def _handle(self, signum: int, frame: Any) -> None:
@@ -560,11 +568,12 @@ class _StopOnSignal:
 def main(argv: list[str] | None = None) -> int:
     cfg, run_dir, seeds, resume = parse_args(argv)
     # A scheduler's SIGTERM (SLURM pre-emption, `timeout`) saves a checkpoint as Ctrl-C does.
-    previous = signal.signal(signal.SIGTERM, _interrupt)
+    previous = _take_signal(signal.SIGTERM, _interrupt)
     try:
         return _main(cfg, run_dir, seeds, resume)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _main(cfg: Config, run_dir: Path, seeds: int, resume: bool) -> int:

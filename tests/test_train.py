@@ -195,6 +195,17 @@ def test_a_signal_ignored_from_the_start_stays_ignored_in_the_chunk_loop():
         signal.signal(signal.SIGINT, previous)
 
 
+def test_an_ignored_sigterm_stays_ignored_through_the_command(monkeypatch):
+    seen = []
+    monkeypatch.setattr(train, "_main", lambda *a: seen.append(signal.getsignal(signal.SIGTERM)) or 0)
+    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        assert train.main(["--config", str(ROOT / "configs/quick.yaml")]) == 0
+        assert seen == [signal.SIG_IGN] and signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def test_resume_without_pools_refills_them_and_keeps_the_step_count(tmp_path, reference_run):
     # Pools left out of the checkpoints (over checkpoint_pools_max_mb): the resume refills them with random
     # transitions, whose steps are not training steps. Rows and the final step follow the chunk count either
