@@ -4,6 +4,7 @@ ROS 2 example's logic."""
 import importlib.util
 import json
 import math
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -20,8 +21,10 @@ from darcjax.algo import make_agent
 from darcjax.config import Config
 from darcjax.deploy import (
     DEFAULT_OBSERVATION,
+    ExportError,
     load_policy,
     scan_to_observation,
+    shipped,
 )
 from darcjax.deploy.observation import nearest_rays
 from darcjax.env import lidar
@@ -395,3 +398,24 @@ def test_limiter_brakes_on_a_non_finite_command_and_recovers_on_the_next(export_
         limiter.reset((np.nan, 0.0))
     with pytest.raises(ValueError, match="command must be two numbers"):
         limiter((0.1, 0.2, 0.3))
+
+
+def test_a_shipped_name_loads_the_packaged_export_and_a_folder_of_that_name_wins(
+    export_dir, tmp_path, monkeypatch
+):
+    d, _ = export_dir
+    packaged = tmp_path / "policies"
+    shutil.copytree(d, packaged / "demo")
+    (packaged / "empty").mkdir()  # no policy.json: not a shipped policy
+    monkeypatch.setattr(shipped, "SHIPPED_DIR", packaged)
+    assert shipped.shipped_names() == ["demo"]
+    obs = np.zeros(28, np.float32)
+    want = load_policy(d).act(obs)
+    monkeypatch.chdir(tmp_path)
+    assert load_policy("demo").act(obs) == want
+    assert load_policy("demo").folder == packaged / "demo"
+    # A folder of the same name in the working directory is what the user meant.
+    shutil.copytree(d, tmp_path / "demo")
+    assert load_policy("demo").folder == Path("demo")
+    with pytest.raises(ExportError, match=r"nope: no such export folder \(shipped policies: demo\)"):
+        load_policy("nope")

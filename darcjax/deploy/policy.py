@@ -9,6 +9,7 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike
 
+from darcjax.deploy import shipped
 from darcjax.deploy import spec as speclib
 from darcjax.deploy.limits import CommandLimiter
 from darcjax.deploy.modules import PolicyModule
@@ -181,17 +182,21 @@ def build_module(
 def load_policy(path: str | Path, backend: str = "torch", **session_options: Any) -> TorchPolicy | OnnxPolicy:
     """Load an export written by ``python -m darcjax.export``.
 
-    ``path``: the export folder (or a file in it; a ``.onnx`` path selects the ONNX backend). ``backend``:
+    ``path``: the export folder (or a file in it; a ``.onnx`` path selects the ONNX backend), or the name
+    of a policy shipped with the package (``"general"``; see :func:`darcjax.deploy.shipped.shipped_names`)
+    where no such folder exists. ``backend``:
     ``"torch"`` -> :class:`TorchPolicy` (a torch module); ``"onnx"`` -> :class:`OnnxPolicy` (an onnxruntime
     session, ``policy.onnx`` must be present). Raises ExportError for a missing, truncated or mismatched
     export, naming the file.
     """
-    path = Path(path)
+    path = shipped.resolve(path)
     if path.suffix == ".onnx":
         backend = "onnx"
     folder = path.parent if path.is_file() or path.suffix in (".json", ".onnx", ".safetensors") else path
     if not folder.is_dir():
-        raise ExportError(f"{folder}: no such export folder")
+        names = shipped.shipped_names()
+        known = f" (shipped policies: {', '.join(names)})" if names else ""
+        raise ExportError(f"{folder}: no such export folder{known}")
     spec = speclib.read_spec(folder)
     if backend == "torch":
         return build_module(spec, load_weights(folder, spec), folder)
