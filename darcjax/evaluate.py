@@ -6,7 +6,8 @@
 
 Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
 collision_rate, timeout_rate, mean_path_length_m, spl, episodes, checkpoint (what was loaded: a run
-without a best checkpoint falls back to its last one, and says so) and perturb. ``--plot`` draws a sample of
+without a best checkpoint falls back to its last one, and says so), perturb and run (the folder; what
+``python -m darcjax.tabulate`` labels it by). ``--plot`` draws a sample of
 trajectories, each over the layout its episode ran in.
 
 The evaluation env has no range noise, obstacle jitter or randomisation, whatever the run trained with.
@@ -260,6 +261,7 @@ def main(argv: list[str] | None = None) -> int:
             result = evaluate_suite(run_dir, a.suite, a.episodes, a.checkpoint, print, perturb, progress=True)
         except (ConfigError, FileNotFoundError, ValueError) as e:
             p.error(str(e))
+        result["run"] = str(run_dir)  # for python -m darcjax.tabulate
         _report(f"suite {a.suite}: {a.episodes} episodes per set", result, format_suite_table(result), a.json)
         return 0
     try:
@@ -268,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
+    summary["run"] = str(run_dir)
     _report(f"{summary['arena']}: {summary['episodes']} episodes", summary, format_table(summary), a.json)
     if a.plot:
         from darcjax.plotting import plot_trajectories

@@ -9,7 +9,14 @@ from pathlib import Path
 import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "darcjax"
-COMMANDS = {"darcjax.train", "darcjax.evaluate", "darcjax.export", "darcjax.collect", "darcjax.compare"}
+COMMANDS = {
+    "darcjax.train",
+    "darcjax.evaluate",
+    "darcjax.export",
+    "darcjax.collect",
+    "darcjax.compare",
+    "darcjax.tabulate",
+}
 """Modules run as ``python -m``; what they share lives in library modules."""
 ENTRY_POINTS = {"darcjax.__main__"}
 """``python -m darcjax`` is ``python -m darcjax.train``."""
