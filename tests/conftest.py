@@ -8,8 +8,22 @@ import os
 import tempfile
 from pathlib import Path
 
-import jax
-import pytest
+# XLA's backend (LLVM) optimisation off for the suite's programs, set before JAX starts its backend: compiling
+# them is most of the suite's time (the whole suite from an empty cache on a 2-core CPU: 2,745 s at XLA's
+# default level, 1,630 s at level 0), while the few learning checks run somewhat slower. Results differ from
+# the default level's in the last bits only, so the tests that compare with episodes recorded at the default
+# level (marked ``xla_default``) run in a child process at that level instead (tests/test_recorded_episodes.py);
+# the command-line runs the tests start inherit the setting, so they compile what the test process compiles.
+XLA_DEFAULT = os.environ.get("DARCJAX_TEST_XLA_DEFAULT") == "1"
+"""True in that child: the suite runs at XLA's default backend optimisation."""
+os.environ.setdefault("DARCJAX_TEST_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+if not XLA_DEFAULT:
+    os.environ["XLA_FLAGS"] = (
+        f"{os.environ['DARCJAX_TEST_XLA_FLAGS']} --xla_backend_optimization_level=0".strip()
+    )
+
+import jax  # noqa: E402
+import pytest  # noqa: E402
 
 CACHE = Path(os.environ.get("DARCJAX_TEST_JAX_CACHE", Path(tempfile.gettempdir()) / "darcjax-test-jax-cache"))
 CACHE.mkdir(parents=True, exist_ok=True)
@@ -47,9 +61,14 @@ export through the command line): the tests that use one run on one pytest-xdist
 loadgroup`` in pyproject.toml), so it is built once, not once per worker."""
 
 
-def pytest_collection_modifyitems(items: list) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
     for item in items:
         for name in SHARED_FIXTURES:
             if name in item.fixturenames:
                 item.add_marker(pytest.mark.xdist_group(name))
                 break
+    if not XLA_DEFAULT:  # run by tests/test_recorded_episodes.py in a child at XLA's default level
+        moved = [i for i in items if i.get_closest_marker("xla_default")]
+        if moved:
+            config.hook.pytest_deselected(items=moved)
+            items[:] = [i for i in items if not i.get_closest_marker("xla_default")]

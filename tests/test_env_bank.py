@@ -18,6 +18,7 @@ def reference():
         return {k: z[k] for k in z.files}
 
 
+@pytest.mark.xla_default
 @pytest.mark.parametrize("name", list(ref.CASES))
 def test_default_episodes_are_bit_identical_to_the_reference(name, reference, tmp_path, monkeypatch):
     from darcjax.env import make

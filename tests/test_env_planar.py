@@ -201,6 +201,7 @@ def test_noise_and_dropped_beams_apply_to_the_planar_ranges_as_to_mjx():
     assert np.abs(beams_m - clean_m[live])[~dropped].std() > 0.01  # the noise is on
 
 
+@pytest.mark.xla_default
 def test_mjx_backend_episodes_on_mocap_obstacles_are_as_recorded():
     recorded = np.load(MOCAP_FILE)
     now = mocap_rollouts()

@@ -22,6 +22,7 @@ SMALL = {"start_variants": 4, "goal_candidates": 8}
 OFF = {"beam_dropout": 0.0, "wheel_speed_scale": 1.0, "acceleration_scale": (1.0, 1.0), "control_latency": 0}
 
 
+@pytest.mark.xla_default
 def test_every_field_at_its_off_default_leaves_the_recorded_episodes_bit_identical():
     assert all(EnvConfig(**OFF).model_dump()[k] == v for k, v in EnvConfig().model_dump().items())
     recorded = np.load(FILE)

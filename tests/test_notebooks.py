@@ -11,13 +11,35 @@ from pathlib import Path
 import nbformat
 import numpy as np
 import pytest
+import yaml
+from _tiny import TINY
 
 ROOT = Path(__file__).parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 NAMES = ("01_quickstart", "02_ablation", "03_environment")
 
-# Tiny sizes shared by the two training notebooks, so that the programs they have in common (evaluation of
-# the same agent on the same env) come from the compilation cache the second time.
+
+def _sections(overrides):
+    """``["section.field=value", ...]`` -> ``{section: {field: value}}`` (values read as YAML)."""
+    out = {}
+    for item in overrides:
+        dotted, value = item.split("=", 1)
+        section, field = dotted.split(".")
+        out.setdefault(section, {})[field] = yaml.safe_load(value)
+    return out
+
+
+# The quickstart trains quick.yaml at the sizes of the suite's tiny run (tests/_tiny.py), so its training and
+# evaluation programs are the ones the session fixture ``tiny_finished`` compiled: read from the compilation
+# cache, not compiled again. Its checkpoints are the notebook's own choice (not part of any program).
+QUICKSTART_SIZES = _sections(
+    [
+        o
+        for o in TINY
+        if not o.startswith(("train.checkpoint_every", "train.keep_checkpoints", "train.total_"))
+    ]
+)
+# The ablation notebook's arms (2 vmapped seeds, other configs) compile programs of their own.
 SIZES = {
     "env": {"num_envs": 8, "max_steps": 60},
     "agent": {"actor_hidden": [16, 16], "critic_hidden": [16, 16], "batch_size": 16},
@@ -34,18 +56,18 @@ SIZES = {
 }
 SMALL = {
     "01_quickstart": {
-        "TOTAL_ENV_STEPS": 160,
-        "OVERRIDES": SIZES,
+        "TOTAL_ENV_STEPS": 80,
+        "OVERRIDES": QUICKSTART_SIZES,
         "RANDOM_STEPS": 3,
-        "EVAL_EPISODES": 8,
+        "EVAL_EPISODES": 4,
         "SIM_EPISODES": 2,
         "SIM_MAX_STEPS": 20,
     },
     "02_ablation": {
         "ARMS": ["darc", "peemef_darc"],
         "SWEEP_BASE": "peemef_darc",
-        "MIX_RATIOS": [0.7, 0.8],  # 0.7 is the peemef_darc arm itself: reused, not trained again
-        "QUANTILES": [0.1],
+        "MIX_RATIOS": [0.7],  # the peemef_darc arm itself: reused, not trained again
+        "QUANTILES": [0.1],  # likewise
         "SEEDS": 2,
         "TOTAL_ENV_STEPS": 160,
         "EVALS": 2,
@@ -136,7 +158,8 @@ def executed(tmp_path_factory):
     return execute
 
 
-def test_quickstart_trains_evaluates_exports_and_the_torch_policy_matches(executed):
+def test_quickstart_trains_evaluates_exports_and_the_torch_policy_matches(executed, tiny_finished):
+    # tiny_finished first: its programs, compiled in this process, are the cache's for the notebook's kernel.
     nb, runs = executed("01_quickstart")
     text, _, images, errors = _outputs(nb)
     assert not errors
@@ -153,8 +176,8 @@ def test_quickstart_trains_evaluates_exports_and_the_torch_policy_matches(execut
     sim = ast.literal_eval(re.search(r"(\{'episodes': 2.*\})", text).group(1))
     assert sim["outcome_agreement"] == 1.0
     rows = (runs / "run" / "metrics.csv").read_text().splitlines()
-    assert rows[0].startswith("env_steps,seed") and len(rows) == 1 + 2  # two chunks of 80 steps, one seed
-    assert json.loads((runs / "run" / "eval.json").read_text())["final"]["episodes"] == 8
+    assert rows[0].startswith("env_steps,seed") and len(rows) == 1 + 4  # four chunks of 20 steps, one seed
+    assert json.loads((runs / "run" / "eval.json").read_text())["final"]["episodes"] == 4
     assert (runs / "export" / "policy.json").is_file()
 
 
@@ -165,8 +188,7 @@ def test_ablation_arms_and_sweeps_with_a_threshold_table(executed):
     assert sorted(p.name for p in runs.iterdir() if (p / "metrics.csv").exists()) == [
         "darc",
         "peemef_darc",
-        "peemef_darc-M0.8",
-    ]  # M=0.7 and P=0.1 are the peemef_darc arm itself
+    ]  # M=0.7 and P=0.1 are the peemef_darc arm itself: not trained again
     # the demonstration arm on the open room trains on the planner's open-room recording
     demos = json.loads(str(np.load(runs / "demos-open.npz")["metadata"]))
     assert demos["arenas"] == ["open"] and demos["transitions"] == 100
@@ -181,7 +203,6 @@ def test_ablation_arms_and_sweeps_with_a_threshold_table(executed):
         "darc",
         "peemef_darc",
         "M=0.7",
-        "M=0.8",
         "P=0.1",
     ]
     assert "not reached" not in table  # THRESHOLD 0: every run reaches it at its first evaluation

@@ -324,7 +324,11 @@ def _sets(*extra):
 
 def test_four_cpu_devices_give_the_per_seed_results_of_separate_runs(tmp_path, reference_run):
     ref_dir, _ = reference_run
-    flags = {"XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
+    # the suite's XLA flags (tests/conftest.py: its optimisation level) plus 4 host devices
+    flags = {
+        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
+        "JAX_PLATFORMS": "cpu",
+    }
     p = _cli(
         [
             "--config",
