@@ -261,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
             result = evaluate_suite(run_dir, a.suite, a.episodes, a.checkpoint, print, perturb, progress=True)
         except (ConfigError, FileNotFoundError, ValueError) as e:
             p.error(str(e))
-        result["run"] = str(run_dir)  # for python -m darcjax.tabulate
+        result["run"] = str(run_dir.resolve())  # for python -m darcjax.tabulate
         _report(f"suite {a.suite}: {a.episodes} episodes per set", result, format_suite_table(result), a.json)
         return 0
     try:
@@ -270,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))
-    summary["run"] = str(run_dir)
+    summary["run"] = str(run_dir.resolve())
     _report(f"{summary['arena']}: {summary['episodes']} episodes", summary, format_table(summary), a.json)
     if a.plot:
         from darcjax.plotting import plot_trajectories

@@ -4,10 +4,11 @@
         [--labels peemef_darc peemef_darc ppo] [--paper] [--json table.json]
 
 Reads files written by ``python -m darcjax.evaluate --json`` (one arena, or ``--suite``: every set) and
-prints a Markdown table: per run (its ``--labels`` label, else its run folder's name) and arena, the seeds,
-the episodes per seed, success (mean over seeds, with the standard deviation of the seeds' rates where
-there are several), collision, timeout, the mean path length of successful episodes (m) and SPL. A run's
-files are merged; a second figure for the same run and arena is refused. ``--paper`` adds the paper's
+prints a Markdown table: per run (its ``--labels`` label, else the name of the run folder the file records,
+else the file's stem) and arena, the seeds, the episodes per seed, success (mean over seeds, with the sample
+standard deviation of the seeds' rates where there are several, as ``darcjax.compare`` gives spread),
+collision, timeout, the mean path length of successful episodes (m) and SPL. A run's files are merged; a
+second figure for the same run and arena is refused. ``--paper`` adds the paper's
 average path length for a run whose label is one of the paper's algorithms (``peemef_darc``, ``ppo``,
 ``da_ddpg``, ...; ``darcjax/data/paper_table1.yaml``) on an arena it lists, ``-`` elsewhere.
 """
@@ -62,7 +63,7 @@ def load_paper(path: str | Path = PAPER_TABLE) -> dict[str, dict[str, float]]:
 def _seed_std(summary: Mapping[str, Any], key: str) -> float | None:
     per = [s[key] for s in summary.get("per_seed", []) if isinstance(s.get(key), int | float)]
     per = [v for v in per if math.isfinite(v)]
-    return float(np.std(per)) if len(per) > 1 else None
+    return float(np.std(per, ddof=1)) if len(per) > 1 else None
 
 
 def tabulate(
@@ -70,7 +71,7 @@ def tabulate(
     paper: Mapping[str, Mapping[str, float]] | None = None,
 ) -> list[dict[str, Any]]:
     """One dict per (label, arena), in the order given: ``run``, ``arena``, ``seeds``, ``episodes``, the
-    :data:`FIGURES`, ``success_std`` (over seeds; None for one seed) and, with ``paper``, ``paper_path_m``
+    :data:`FIGURES`, ``success_std`` (the sample standard deviation over seeds; None for one seed) and, with ``paper``, ``paper_path_m``
     (None where the paper lists none). ValueError for a label given the same arena twice."""
     out, seen = [], set()
     for label, sets in evaluations:

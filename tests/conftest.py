@@ -67,8 +67,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
             if name in item.fixturenames:
                 item.add_marker(pytest.mark.xdist_group(name))
                 break
-    if not XLA_DEFAULT:  # run by tests/test_recorded_episodes.py in a child at XLA's default level
-        moved = [i for i in items if i.get_closest_marker("xla_default")]
-        if moved:
-            config.hook.pytest_deselected(items=moved)
-            items[:] = [i for i in items if not i.get_closest_marker("xla_default")]
+    if XLA_DEFAULT:
+        return
+    marked = [i for i in items if i.get_closest_marker("xla_default")]
+    if any(i.path.name == "test_recorded_episodes.py" for i in items):
+        # it runs them in a child at XLA's default level
+        config.hook.pytest_deselected(items=marked)
+        items[:] = [i for i in items if not i.get_closest_marker("xla_default")]
+        return
+    why = "compares with episodes recorded at XLA's default level: run tests/test_recorded_episodes.py"
+    for item in marked:  # selected without their runner: say so rather than fail at level 0
+        item.add_marker(pytest.mark.skip(reason=f"{why} (or set DARCJAX_TEST_XLA_DEFAULT=1)"))

@@ -3,6 +3,7 @@ backend optimisation) in a child pytest at that level; the rest of the suite com
 (tests/conftest.py says why)."""
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -32,4 +33,4 @@ def test_the_recorded_episodes_hold_at_xlas_default_optimisation(tmp_path):
     assert p.returncode == 0, p.stdout[-4000:] + p.stderr[-2000:]
     # every marked test ran (none deselected or skipped away): 4 default-config cases, the mocap and the
     # randomisation recordings
-    assert "6 passed" in p.stdout and "skipped" not in p.stdout, p.stdout[-2000:]
+    assert re.search(r"\b6 passed\b", p.stdout) and "skipped" not in p.stdout, p.stdout[-2000:]

@@ -48,9 +48,9 @@ def test_rows_carry_the_seed_mean_and_spread_and_the_papers_path(files, capsys, 
     assert tabulate.main([str(single), str(suite), "--paper", "--json", str(out)]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].startswith("| run | arena | seeds |") and lines[0].endswith("paper path (m) |")
-    # two seeds at 0.9 and 0.7: mean 0.8, population std 0.1; the paper's PPO on Environment-1 is 12.86 m
+    # two seeds at 0.9 and 0.7: mean 0.8, sample std 0.1 * sqrt(2); the paper's PPO on Environment-1: 12.86 m
     assert (
-        lines[2] == "| ppo | corridor_3m | 2 | 100 | 0.800 ± 0.100 | 0.150 | 0.050 | 12.50 | 0.700 | 12.86 |"
+        lines[2] == "| ppo | corridor_3m | 2 | 100 | 0.800 ± 0.141 | 0.150 | 0.050 | 12.50 | 0.700 | 12.86 |"
     )
     assert (
         lines[3]
@@ -64,7 +64,7 @@ def test_rows_carry_the_seed_mean_and_spread_and_the_papers_path(files, capsys, 
         ("peemef_darc", "corridor_3m_test"),
         ("peemef_darc", "maze"),
     ]
-    assert rows[0]["success_std"] == pytest.approx(0.1) and rows[1]["success_std"] is None
+    assert rows[0]["success_std"] == pytest.approx(0.1 * 2**0.5) and rows[1]["success_std"] is None
 
 
 def test_labels_replace_the_run_names_and_a_repeated_arena_is_refused(files, capsys):

@@ -183,8 +183,8 @@ def load_policy(path: str | Path, backend: str = "torch", **session_options: Any
     """Load an export written by ``python -m darcjax.export``.
 
     ``path``: the export folder (or a file in it; a ``.onnx`` path selects the ONNX backend), or the name
-    of a policy shipped with the package (``"general"``; see :func:`darcjax.deploy.shipped.shipped_names`)
-    where no such folder exists. ``backend``:
+    of a policy shipped with the package in ``darcjax/policies/`` (:func:`darcjax.deploy.shipped.shipped_names`
+    lists them) where no such folder exists. ``backend``:
     ``"torch"`` -> :class:`TorchPolicy` (a torch module); ``"onnx"`` -> :class:`OnnxPolicy` (an onnxruntime
     session, ``policy.onnx`` must be present). Raises ExportError for a missing, truncated or mismatched
     export, naming the file.

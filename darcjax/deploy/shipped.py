@@ -1,7 +1,8 @@
 """Policies shipped inside the package (``darcjax/policies/<name>/``), loadable by name without training.
 
-Each is an export folder as ``python -m darcjax.export`` writes it (``policy.json``, ``policy.safetensors``,
-``policy.onnx``) with the run's ``config.yaml``, ``metrics.csv`` and its held-out table beside it.
+A shipped policy is an export folder as ``python -m darcjax.export`` writes it (``policy.json``,
+``policy.safetensors``, ``policy.onnx``), with the run's ``config.yaml``, ``metrics.csv`` and held-out table
+beside it. None ships yet: :func:`shipped_names` lists what an install holds.
 """
 
 from __future__ import annotations
