@@ -67,18 +67,16 @@ def _seed_std(summary: Mapping[str, Any], key: str) -> float | None:
 
 
 def tabulate(
-    evaluations: Sequence[tuple[str, Mapping[str, Mapping[str, Any]]]],
+    evaluations: Mapping[str, Mapping[str, Mapping[str, Any]]],
     paper: Mapping[str, Mapping[str, float]] | None = None,
 ) -> list[dict[str, Any]]:
-    """One dict per (label, arena), in the order given: ``run``, ``arena``, ``seeds``, ``episodes``, the
-    :data:`FIGURES`, ``success_std`` (the sample standard deviation over seeds; None for one seed) and, with ``paper``, ``paper_path_m``
-    (None where the paper lists none). ValueError for a label given the same arena twice."""
-    out, seen = [], set()
-    for label, sets in evaluations:
+    """One dict per label and arena of ``evaluations`` (``{label: {arena: summary}}``), in its order:
+    ``run``, ``arena``, ``seeds``, ``episodes``, the :data:`FIGURES`, ``success_std`` (the sample standard
+    deviation over seeds; None for one seed) and, with ``paper``, ``paper_path_m`` (None where the paper
+    lists none)."""
+    out = []
+    for label, sets in evaluations.items():
         for arena, s in sets.items():
-            if (label, arena) in seen:
-                raise ValueError(f"{label!r} has two evaluations on {arena!r}: give one, or label them apart")
-            seen.add((label, arena))
             per_seed = s.get("per_seed", [])
             row = {
                 "run": label,
@@ -155,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
             if arena in into:
                 p.error(f"{label!r} has two evaluations on {arena!r} ({f}): label the files apart")
             into[arena] = s
-    rows = tabulate(list(merged.items()), load_paper() if a.paper else None)
+    rows = tabulate(merged, load_paper() if a.paper else None)
     print(format_markdown(rows))
     if a.json:
         cli.write_output(a.json, json.dumps(rows, indent=1))

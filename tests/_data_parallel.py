@@ -7,6 +7,7 @@ a child process on 4 forced CPU devices (``python tests/_data_parallel.py OUT_DI
 from __future__ import annotations
 
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -31,6 +32,17 @@ DEVICE_ALGOS = ("darc",)
 shares; the other three agents are checked on the emulated shards only, as each agent costs a compile of
 about a minute on a 2-core machine)."""
 SMALL = {"actor_hidden": (16, 16), "critic_hidden": (16, 16, 16), "batch_size": 32}
+
+
+def four_cpu_devices() -> dict[str, str]:
+    """Environment variables for a child process on 4 forced CPU devices, with the suite's XLA flags kept
+    (tests/conftest.py: its optimisation level)."""
+    return {
+        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
+        "JAX_PLATFORMS": "cpu",
+    }
+
+
 UPDATES = 2  # TD3 steps its actor on the 2nd
 
 

@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _data_parallel import ALGOS, DEVICE_ALGOS, split_update
+from _data_parallel import ALGOS, DEVICE_ALGOS, four_cpu_devices, split_update
 from _tiny import TINY
 
 from darcjax import config as cfglib
@@ -177,11 +177,7 @@ def test_resume_refuses_a_data_parallel_flag(tmp_path):
 def four_devices(tmp_path_factory):
     """tests/_data_parallel.py in a child process with 4 CPU devices: updates, warm-up, runs."""
     out = tmp_path_factory.mktemp("dp4")
-    # the suite's XLA flags (tests/conftest.py: its optimisation level) plus 4 host devices
-    flags = {
-        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
-        "JAX_PLATFORMS": "cpu",
-    }
+    flags = four_cpu_devices()
     p = subprocess.run(
         [sys.executable, str(ROOT / "tests" / "_data_parallel.py"), str(out)],
         capture_output=True,

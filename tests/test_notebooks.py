@@ -11,33 +11,25 @@ from pathlib import Path
 import nbformat
 import numpy as np
 import pytest
-import yaml
 from _tiny import TINY
+
+from darcjax.config import apply_overrides
 
 ROOT = Path(__file__).parent.parent
 NOTEBOOKS = ROOT / "notebooks"
 NAMES = ("01_quickstart", "02_ablation", "03_environment")
 
 
-def _sections(overrides):
-    """``["section.field=value", ...]`` -> ``{section: {field: value}}`` (values read as YAML)."""
-    out = {}
-    for item in overrides:
-        dotted, value = item.split("=", 1)
-        section, field = dotted.split(".")
-        out.setdefault(section, {})[field] = yaml.safe_load(value)
-    return out
-
-
 # The quickstart trains quick.yaml at the sizes of the suite's tiny run (tests/_tiny.py), so its training and
 # evaluation programs are the ones the session fixture ``tiny_finished`` compiled: read from the compilation
 # cache, not compiled again. Its checkpoints are the notebook's own choice (not part of any program).
-QUICKSTART_SIZES = _sections(
+QUICKSTART_SIZES = apply_overrides(
+    {},
     [
         o
         for o in TINY
         if not o.startswith(("train.checkpoint_every", "train.keep_checkpoints", "train.total_"))
-    ]
+    ],
 )
 # The ablation notebook's arms (2 vmapped seeds, other configs) compile programs of their own.
 SIZES = {

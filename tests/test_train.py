@@ -12,6 +12,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from _data_parallel import four_cpu_devices
 from _tiny import TINY
 
 from darcjax import config as cfglib
@@ -324,11 +325,7 @@ def _sets(*extra):
 
 def test_four_cpu_devices_give_the_per_seed_results_of_separate_runs(tmp_path, reference_run):
     ref_dir, _ = reference_run
-    # the suite's XLA flags (tests/conftest.py: its optimisation level) plus 4 host devices
-    flags = {
-        "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4",
-        "JAX_PLATFORMS": "cpu",
-    }
+    flags = four_cpu_devices()
     p = _cli(
         [
             "--config",
