@@ -45,6 +45,7 @@ from darcjax.evaluation import (
     summarize,
     summarize_per_seed,
 )
+from darcjax.programs import Recent
 from darcjax.run_folder import (  # noqa: F401 - load_agent and source_name importable from here as before
     load_agent,
     load_checkpoint,
@@ -52,6 +53,9 @@ from darcjax.run_folder import (  # noqa: F401 - load_agent and source_name impo
 )
 
 SUITES = {"heldout": tuple(HELDOUT_SUITE)}
+EVALUATORS = Recent(size=3)
+"""The last three evaluations' env and jitted program in this process (by config, seeds and perturbation):
+evaluating more checkpoints of one run, or runs of one config, compiles once."""
 """Named groups of arenas ``--suite`` evaluates on."""
 
 
@@ -104,8 +108,11 @@ def _evaluate_loaded(
     arena = arena or cfg.train.eval_arena or cfg.env.arena
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
-    ev = make_evaluator(cfg, perturb)
-    fn = over_seeds(ev.evaluate)
+    key = Recent.key(cfg, seeds, extra=tuple(sorted((perturb or {}).items())))
+    if (built := EVALUATORS.get(key)) is None:
+        ev = make_evaluator(cfg, perturb)
+        built = EVALUATORS.put(key, (ev, over_seeds(ev.evaluate)))
+    ev, fn = built
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     need = memory.evaluation_need(ev.eval_env, fn, agent_state, keys, envs, episodes)
     memory.check(need, "lower --episodes (or evaluate in several commands)")

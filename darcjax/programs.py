@@ -5,14 +5,18 @@ compiled side by side.
 :func:`compile_programs` compiles them at once from abstract shapes; :func:`state_shardings` and
 :func:`place_state` say and put where a seed-batched train state lives (the seed axis over the local
 devices, or with ``train.data_parallel`` the trainer's mesh); :func:`check_run_memory` refuses a run that
-cannot fit before anything is written.
+cannot fit before anything is written. :class:`Recent` keeps the trainer and programs of the last few runs
+of this process, so running a config again (a notebook cell re-run, a resume) builds and compiles nothing.
 """
 
 from __future__ import annotations
 
+import hashlib
 import time
+from collections import OrderedDict
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -107,6 +111,8 @@ class Programs:
     evaluate: Any
     check: Any
     compile_s: float
+    reused: bool = False
+    """True when taken from :class:`Recent` (nothing compiled: ``compile_s`` is 0)."""
 
 
 def compile_programs(fns: Compiled, keys: jax.Array, seeds: int) -> Programs:
@@ -157,3 +163,61 @@ def check_run_memory(tr: Trainer, fns: Compiled, keys: jax.Array, seeds: int) ->
     memory.check(
         need, "lower env.num_envs, train.eval_envs, train.eval_episodes, the pools' capacities or --seeds"
     )
+
+
+@dataclass
+class Built:
+    """What a run builds before its first step: the trainer, its jitted pieces and, once compiled, the
+    programs."""
+
+    trainer: Trainer
+    fns: Compiled
+    programs: Programs | None = None
+
+
+class Recent:
+    """What the last ``size`` builds in this process made (a run's :class:`Built`, an evaluation's jitted
+    program), by everything they are built from (:meth:`key`): the whole config (as its JSON), the
+    demonstrations' bytes, the number of seeds, anything else the caller names, the devices and darcjax's
+    source files (their sizes and modification times: code edited and reloaded in a notebook is built
+    afresh). A repeat reuses them: no env build, no trace, no compile (nor a read of the compilation cache).
+
+    Host-side only; what is kept is pure functions and executables, so a reused run is the run built afresh.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._built: OrderedDict[tuple, Any] = OrderedDict()
+
+    @staticmethod
+    def key(config: Any, seeds: int, demonstrations: Any = None, extra: tuple = ()) -> tuple:
+        demos = None
+        if demonstrations is not None:
+            h = hashlib.sha256()
+            for x in jax.tree.leaves(demonstrations):
+                h.update(np.ascontiguousarray(x).tobytes())
+            demos = h.hexdigest()
+        sources = tuple(
+            (str(f), st.st_size, st.st_mtime_ns)
+            for f in sorted(Path(__file__).parent.rglob("*.py"))
+            for st in [f.stat()]
+        )
+        devices = tuple(str(d) for d in jax.devices())
+        return config.model_dump_json(), seeds, demos, extra, devices, sources
+
+    def get(self, key: tuple) -> Any | None:
+        built = self._built.get(key)
+        if built is not None:
+            self._built.move_to_end(key)
+        return built
+
+    def put(self, key: tuple, built: Any) -> Any:
+        """Keep ``built`` under ``key`` (dropping the least recently used beyond ``size``); returns it."""
+        self._built[key] = built
+        self._built.move_to_end(key)
+        while len(self._built) > self.size:
+            self._built.popitem(last=False)
+        return built
+
+    def clear(self) -> None:
+        self._built.clear()

@@ -40,8 +40,10 @@ from darcjax.evaluation import (  # noqa: F401 - EVAL_COLUMNS importable from he
     summarize_seeds,
 )
 from darcjax.programs import (  # noqa: F401 - the programs' names importable from here as before
+    Built,
     Compiled,
     Programs,
+    Recent,
     check_run_memory,
     compile_programs,
     compiled,
@@ -63,6 +65,11 @@ from darcjax.run_folder import (  # noqa: F401 - read_run and RunResult importab
 )
 from darcjax.runlog import RunLog
 from darcjax.trainer import Trainer, make_trainer, num_chunks, seed_keys, stats_to_rows, stored_transitions
+
+RECENT = Recent(size=3)
+"""The last three runs' trainers and programs in this process: :func:`run` of one of their configs again (a
+re-run notebook cell, a resume, a test after its reference run) starts training at once. ``RECENT.clear()``
+lets their memory go."""
 
 
 class NonFiniteError(RuntimeError):
@@ -90,7 +97,8 @@ def run(
     if config.agent.algo == "ppo":  # trained by Brax's PPO; the same run folder
         return ppo_train.run(config, run_dir, seeds, resume, progress, log, stop_after_chunks)
     run_dir = Path(run_dir)
-    tr, fns, keys = _prepare(config, run_dir, seeds, resume, log)
+    built, keys, key = _prepare(config, run_dir, seeds, resume, log)
+    tr = built.trainer
     if not resume:
         start_folder(run_dir, config, seeds)
     with_pools = _describe(tr, seeds, log)
@@ -102,11 +110,17 @@ def run(
         resume = False
     loop = _Loop(tr, run_dir, seeds, with_pools, log)
     try:
-        programs = compile_programs(fns, keys, seeds)
-        log(
-            f"compiled in {programs.compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} env "
-            "steps and the evaluation, side by side)"
-        )
+        if built.programs is None:
+            programs = compile_programs(built.fns, keys, seeds)
+            built.programs = dataclasses.replace(programs, compile_s=0.0, reused=True)
+            RECENT.put(key, built)
+            log(
+                f"compiled in {programs.compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} "
+                "env steps and the evaluation, side by side)"
+            )
+        else:
+            programs = built.programs
+            log("programs reused from an earlier run of this config in this process: nothing compiled")
         loop.start(programs, keys, resume)
         interrupted = loop.train(progress, stop_after_chunks)
         if interrupted or loop.at.chunk < loop.total_chunks:
@@ -119,24 +133,27 @@ def run(
         loop.close()
 
 
-def _prepare(
-    config: Config, run_dir: Path, seeds: int, resume: bool, log: Any
-) -> tuple[Trainer, Compiled, Any]:
+def _prepare(config: Config, run_dir: Path, seeds: int, resume: bool, log: Any) -> tuple[Built, Any, tuple]:
     """Every refusal before the disk is touched: a resume's saved config, the demonstrations, the layouts
-    (building the trainer), the pools' and the run's memory, trace-time shapes. Returns the trainer, its
-    seed-vmapped pieces and the seeds' keys."""
+    (building the trainer), the pools' and the run's memory, trace-time shapes. Returns the trainer and its
+    seed-vmapped pieces (with the programs where :data:`RECENT` has them), the seeds' keys and the key of
+    :data:`RECENT`."""
     if resume:
         check_saved(run_dir, config, seeds)
     demos = None
     if config.pools.demonstrations:
         demos = demonstrations.load_for_config(config.pools.demonstrations, config, log)
-    tr = make_trainer(config, demos)
-    fns = compiled(tr)
+    key = Recent.key(config, seeds, demos)
+    built = RECENT.get(key)
+    if built is None:
+        tr = make_trainer(config, demos)
+        built = Built(tr, compiled(tr))
+    tr, fns = built.trainer, built.fns
     poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
     keys = seed_keys(config.train.seed, seeds)
     jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
     check_run_memory(tr, fns, keys, seeds)
-    return tr, fns, keys
+    return built, keys, key
 
 
 def _describe(tr: Trainer, seeds: int, log: Any) -> bool:

@@ -110,6 +110,47 @@ def test_resume_reproduces_the_uninterrupted_run(tmp_path, reference_run):
     assert a == b
 
 
+def test_a_config_run_again_in_one_process_reuses_its_programs_and_gives_the_same_run(
+    tmp_path, reference_run
+):
+    ref_dir, _ = reference_run
+    train.RECENT.clear()
+    said = {}
+    for name in ("first", "again"):
+        said[name] = lines = []
+        result = run(tiny(), tmp_path / name, progress=False, log=lines.append)
+        _same_rows(_rows(ref_dir), _rows(tmp_path / name))
+        finals = [json.loads((d / "eval.json").read_text())["final"] for d in (ref_dir, tmp_path / name)]
+        assert json.dumps(finals[0], sort_keys=True) == json.dumps(finals[1], sort_keys=True)
+    assert any(line.startswith("compiled in") for line in said["first"])
+    assert not any(line.startswith("compiled in") for line in said["again"])
+    assert any("programs reused" in line for line in said["again"]) and result.compile_s == 0.0
+    other = []  # one field changed (the program's batch size): built and compiled afresh
+    run(tiny("agent.batch_size=8"), tmp_path / "other", progress=False, log=other.append)
+    assert any(line.startswith("compiled in") for line in other)
+
+
+def test_the_reuse_key_names_config_seeds_demonstrations_and_extra():
+    from darcjax.programs import Recent
+
+    base = Recent.key(tiny(), 1)
+    assert Recent.key(tiny(), 1) == base
+    demos = {"obs": np.zeros((3, 2), np.float32)}
+    others = [
+        Recent.key(tiny("train.seed=1"), 1),
+        Recent.key(tiny(), 2),
+        Recent.key(tiny(), 1, demos),
+        Recent.key(tiny(), 1, {"obs": np.ones((3, 2), np.float32)}),
+        Recent.key(tiny(), 1, extra=(("lidar_noise", 0.03),)),
+    ]
+    assert len({base, *others}) == 1 + len(others)
+    assert Recent.key(tiny(), 1, demos) == Recent.key(tiny(), 1, {"obs": np.zeros((3, 2), np.float32)})
+    recent = Recent(size=2)
+    for i, key in enumerate(others[:3]):
+        assert recent.put(key, i) == i
+    assert recent.get(others[0]) is None and recent.get(others[1]) == 1 and recent.get(others[2]) == 2
+
+
 def test_a_run_killed_between_checkpoints_resumes_on_the_uninterrupted_schedule(tmp_path):
     # Evaluations every 3 chunks, checkpoints every 2: the run is killed after chunk 3 (evaluated, a best
     # policy saved) before a checkpoint of it, so the resume starts from chunk 2, replays chunk 3 and must
