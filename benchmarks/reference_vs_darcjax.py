@@ -2,6 +2,7 @@
 
     python benchmarks/reference_vs_darcjax.py [--config configs/quick.yaml] [--set section.field=value ...]
         [--device cpu|cuda] [--env-device cpu|cuda] [--reference-steps N] [--chunks C] [--torch-threads T]
+        [--darcjax-config configs/NAME.yaml] [--darcjax-set section.field=value ...]
 
 Both run the same training iteration (act, step, store, re-partition every K, U cross updates per
 env.num_envs env steps) from the same config in one process:
@@ -10,6 +11,10 @@ env.num_envs env steps) from the same config in one process:
   steps (default one darcjax chunk) after its warm-up, no evaluation;
 - darcjax: the trainer's compiled chunk (``darcjax.train.compiled``) after init, warm-up and one untimed
   chunk (its compilation), ``C`` timed chunks.
+
+``--darcjax-config`` / ``--darcjax-set`` give darcjax a config of its own (default: the same one), to time
+the reference on the paper's settings against darcjax on settings chosen for speed (more environments,
+fewer updates per env step); the lines then name both, and the ratio compares pipelines, not one iteration.
 
 Set-up, compilation and warm-up are excluded from both rates. ``--device`` is darcjax's JAX device and the
 reference's torch device; ``--env-device`` is the reference env's JAX device (default cpu, where the paper's
@@ -101,29 +106,41 @@ def main() -> None:
     p.add_argument("--reference-steps", type=int, help="reference trained steps (default: one darcjax chunk)")
     p.add_argument("--chunks", type=int, default=3, help="timed darcjax chunks (default 3)")
     p.add_argument("--torch-threads", type=int, help="torch intra-op threads (default: torch's)")
+    p.add_argument("--darcjax-config", help="darcjax's config (default: --config, with --set)")
+    p.add_argument(
+        "--darcjax-set", action="append", default=[], metavar="KEY=VALUE", help="override of darcjax's config"
+    )
     a = p.parse_args()
+    own = a.darcjax_config is not None or bool(a.darcjax_set)
     try:
         cfg = cfglib.load(a.config, a.set)
+        dcfg = cfglib.load(a.darcjax_config or a.config, a.darcjax_set if own else a.set)
     except cfglib.ConfigError as e:
         p.error(str(e))
     if cfg.agent.algo != "darc":
         p.error(f"the reference pipeline implements DARC only (agent.algo is {cfg.agent.algo!r})")
     steps = a.reference_steps or cfg.train.chunk_iterations * cfg.env.num_envs
-    common = {
-        "config": a.config,
-        "overrides": a.set,
-        "arena": cfg.env.arena,
-        "num_envs": cfg.env.num_envs,
-        "updates_per_iteration": cfg.train.updates_per_iteration,
-        "batch_size": cfg.agent.batch_size,
-    }
+
+    def settings(c: cfglib.Config, path: str, overrides: list[str]) -> dict:
+        return {
+            "config": path,
+            "overrides": overrides,
+            "arena": c.env.arena,
+            "num_envs": c.env.num_envs,
+            "updates_per_iteration": c.train.updates_per_iteration,
+            "batch_size": c.agent.batch_size,
+        }
+
+    common = settings(cfg, a.config, a.set)
+    dcommon = settings(dcfg, a.darcjax_config or a.config, a.darcjax_set if own else a.set) if own else common
     ref = measure_reference(cfg, steps, a.device, a.env_device, a.torch_threads)
     print(json.dumps({**common, **ref}), flush=True)
     with reference.on_device(a.device):
-        djx = measure_darcjax(cfg, a.chunks)
-    print(json.dumps({**common, **djx}), flush=True)
+        djx = measure_darcjax(dcfg, a.chunks)
+    print(json.dumps({**dcommon, **djx}), flush=True)
     summary = {
         **common,
+        **({"darcjax_settings": dcommon} if own else {}),
         "ratio_env_steps_per_s": djx["env_steps_per_s"] / ref["env_steps_per_s"],
         "ratio_updates_per_s": djx["updates_per_s"] / ref["updates_per_s"],
         "darcjax_env_steps_per_s": djx["env_steps_per_s"],

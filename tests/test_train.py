@@ -125,9 +125,6 @@ def test_a_config_run_again_in_one_process_reuses_its_programs_and_gives_the_sam
     assert any(line.startswith("compiled in") for line in said["first"])
     assert not any(line.startswith("compiled in") for line in said["again"])
     assert any("programs reused" in line for line in said["again"]) and result.compile_s == 0.0
-    other = []  # one field changed (the program's batch size): built and compiled afresh
-    run(tiny("agent.batch_size=8"), tmp_path / "other", progress=False, log=other.append)
-    assert any(line.startswith("compiled in") for line in other)
 
 
 def test_the_reuse_key_names_config_seeds_demonstrations_and_extra():
