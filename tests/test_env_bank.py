@@ -74,6 +74,23 @@ def test_the_cache_file_is_keyed_by_what_makes_the_bank_and_reloads_it_exactly(t
     assert bank.load(path, path.stem) is not None
 
 
+@pytest.mark.parametrize(
+    ("arena", "kw"), [("open", {}), ("corridor_3m", {"lidar_backend": "planar", "obstacle_jitter": 0.2})]
+)
+def test_a_bank_without_geom_poses_is_read_back_from_the_cache(arena, kw, tmp_path, monkeypatch):
+    # Beams that do not read mocap geoms (no mocap obstacles, or the planar backend) leave the geoms' poses
+    # out of the bank; the file written must still be the one the next build reads, with no scans cast.
+    from darcjax.env import bank, make
+
+    monkeypatch.setenv("DARCJAX_CACHE_DIR", str(tmp_path))
+    built = make(arena, **kw)
+    assert built.bank.geom_xpos.shape[1] == 0
+    monkeypatch.setattr(bank, "start_scans", lambda *a, **k: pytest.fail("scans cast again: cache not read"))
+    loaded = make(arena, **kw)
+    for k, v in _bank_arrays(built).items():
+        np.testing.assert_array_equal(_bank_arrays(loaded)[k], v, err_msg=k)
+
+
 def bank_layout(name):
     from darcjax.env import layouts
 

@@ -481,11 +481,14 @@ def load(path: Path, key: str) -> HostBank | None:
                 return None
             unique = [layouts.layout_from_dict(d) for d in json.loads(str(z["variants"][()]))]
             variants = tuple(unique[i] for i in z["variant_index"])
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: z[k] for k in ARRAYS if k in z.files}
     except (OSError, ValueError, KeyError, EOFError, TypeError, json.JSONDecodeError):
         return None
     n = len(variants)
-    if any(a.shape[0] != n for a in arrays.values()):
+    # The geoms' poses are kept only where the beams read mocap geoms (build fills them in empty otherwise).
+    if set(ARRAYS) - set(arrays) - {"geom_xpos", "geom_xmat"} or any(
+        a.shape[0] != n for a in arrays.values()
+    ):
         return None
     slots = tuple(layouts.obstacle_from_dict(s) for s in meta["slots"])
     return HostBank(layouts.layout_from_dict(meta["base"]), variants, slots, bool(meta["fixed"]), arrays)
