@@ -112,9 +112,10 @@ def main() -> None:
     )
     a = p.parse_args()
     own = a.darcjax_config is not None or bool(a.darcjax_set)
+    dpath, dsets = (a.darcjax_config or a.config, a.darcjax_set) if own else (a.config, a.set)
     try:
         cfg = cfglib.load(a.config, a.set)
-        dcfg = cfglib.load(a.darcjax_config or a.config, a.darcjax_set if own else a.set)
+        dcfg = cfglib.load(dpath, dsets)
     except cfglib.ConfigError as e:
         p.error(str(e))
     if cfg.agent.algo != "darc":
@@ -132,7 +133,7 @@ def main() -> None:
         }
 
     common = settings(cfg, a.config, a.set)
-    dcommon = settings(dcfg, a.darcjax_config or a.config, a.darcjax_set if own else a.set) if own else common
+    dcommon = settings(dcfg, dpath, dsets)
     ref = measure_reference(cfg, steps, a.device, a.env_device, a.torch_threads)
     print(json.dumps({**common, **ref}), flush=True)
     with reference.on_device(a.device):

@@ -53,10 +53,10 @@ from darcjax.run_folder import (  # noqa: F401 - load_agent and source_name impo
 )
 
 SUITES = {"heldout": tuple(HELDOUT_SUITE)}
+"""Named groups of arenas ``--suite`` evaluates on."""
 EVALUATORS = Recent(size=3)
 """The last three evaluations' env and jitted program in this process (by config, seeds and perturbation):
 evaluating more checkpoints of one run, or runs of one config, compiles once."""
-"""Named groups of arenas ``--suite`` evaluates on."""
 
 
 def evaluate_run(

@@ -111,8 +111,6 @@ class Programs:
     evaluate: Any
     check: Any
     compile_s: float
-    reused: bool = False
-    """True when taken from :class:`Recent` (nothing compiled: ``compile_s`` is 0)."""
 
 
 def compile_programs(fns: Compiled, keys: jax.Array, seeds: int) -> Programs:

@@ -112,7 +112,7 @@ def run(
     try:
         if built.programs is None:
             programs = compile_programs(built.fns, keys, seeds)
-            built.programs = dataclasses.replace(programs, compile_s=0.0, reused=True)
+            built.programs = dataclasses.replace(programs, compile_s=0.0)  # what a repeat compiles
             RECENT.put(key, built)
             log(
                 f"compiled in {programs.compile_s:.1f} s (init, warm-up, one chunk of {tr.steps_per_chunk} "

@@ -168,16 +168,15 @@ def test_exporting_a_run_without_best_records_the_last_checkpoint(tmp_path):
 def test_evaluating_again_in_one_process_reuses_the_evaluation_and_gives_the_same_results(
     tiny_finished, tmp_path, monkeypatch
 ):
-    evaluate = evaluate_cli
     built = []
-    real = evaluate.make_evaluator
-    monkeypatch.setattr(evaluate, "make_evaluator", lambda *a: built.append(a) or real(*a))
-    evaluate.EVALUATORS.clear()
+    real = evaluate_cli.make_evaluator
+    monkeypatch.setattr(evaluate_cli, "make_evaluator", lambda *a: built.append(a) or real(*a))
+    evaluate_cli.EVALUATORS.clear()
     outs = []
     for i, extra in enumerate(([], [], ["--perturb", "lidar_noise=0.03"])):
         out = tmp_path / f"{i}.json"
         args = ["--run", str(tiny_finished), "--episodes", "8", "--checkpoint", "last", "--json", str(out)]
-        assert evaluate.main([*args, *extra]) == 0
+        assert evaluate_cli.main([*args, *extra]) == 0
         outs.append(json.loads(out.read_text()))
     assert len(built) == 2  # the repeat built nothing; the perturbed evaluation its own env
     assert outs[1] == outs[0] and outs[2]["perturb"] == {"lidar_noise": 0.03}
