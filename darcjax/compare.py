@@ -8,7 +8,8 @@ the env steps and training wall seconds at which the seed-mean of ``--key`` (def
 success) first reaches ``--threshold``, each seed's own first env steps there, the seed-mean at the end
 and at its best, and how the seeds spread at the end: the standard deviation over seeds of their final
 values, and the mean and standard deviation over seeds of each seed's mean over its last ``--last``
-evaluations. ``--plot`` draws the seed-mean curves with their min-max band. Training wall seconds
+evaluations. ``--plot`` draws the seed-mean curves with their min-max band, against env steps and against training
+wall seconds. Training wall seconds
 exclude compilation and include evaluation.
 
 ``--ci LEVEL`` (0.95, say) adds a percentile bootstrap interval over seeds to the env steps and wall
@@ -176,7 +177,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ci-seed", type=int, default=0, help="seed of the bootstrap draws (default: %(default)s)"
     )
-    p.add_argument("--plot", help="write the seed-mean curves to this image file")
+    p.add_argument(
+        "--plot", help="write the seed-mean curves (against env steps and wall seconds) to this image file"
+    )
     p.add_argument("--json", help="write the table as JSON to this file")
     args = p.parse_args(argv)
     if args.last < 1:
@@ -241,11 +244,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         cli.write_output(args.json, json.dumps(table, indent=1))
     if args.plot:
-        from darcjax.plotting import plot_seed_curves
+        from darcjax.plotting import plot_comparison
 
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-
-        plot_seed_curves(runs, key=args.key, threshold=args.threshold, path=args.plot)
+        plot_comparison(runs, key=args.key, threshold=args.threshold, path=args.plot)
     return 0
 
 

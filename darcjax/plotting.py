@@ -301,26 +301,53 @@ def plot_seed_curves(
     path: str | None = None,
     spread: str = "minmax",
     title: str | None = None,
+    x: str = "env_steps",
 ) -> Any:
-    """Mean over seeds of ``key`` against env steps, one line per run (label -> ``metrics.csv`` rows), with
-    the seeds' spread as a band (``spread``: ``minmax`` or ``std``, see
-    :func:`darcjax.analysis.seed_curves`); a dashed line at ``threshold`` unless None. Returns the figure."""
-    from darcjax.analysis import seed_curves
+    """Mean over seeds of ``key`` against env steps (``x="env_steps"``) or training wall seconds
+    (``x="wall_s"``: each evaluation's step placed at the run's wall time there,
+    :func:`darcjax.analysis.wall_at`), one line per run (label -> ``metrics.csv`` rows), with the seeds'
+    spread as a band (``spread``: ``minmax`` or ``std``, see :func:`darcjax.analysis.seed_curves`); a dashed
+    line at ``threshold`` unless None. Returns the figure."""
+    from darcjax.analysis import seed_curves, wall_at
 
+    if x not in ("env_steps", "wall_s"):
+        raise ValueError(f"x must be 'env_steps' or 'wall_s', got {x!r}")
     fig, ax = _figure_and_axes(ax, (6, 3.5))
     for label, rows in runs.items():
-        x, mean, lo, hi = seed_curves(rows, key, spread)
-        if x.size == 0:
+        steps, mean, lo, hi = seed_curves(rows, key, spread)
+        if x == "wall_s":
+            walls = [wall_at(rows, s) for s in steps]
+            keep = np.array([w is not None for w in walls], bool)
+            steps = np.array([w for w in walls if w is not None], np.float64)
+            mean, lo, hi = mean[keep], lo[keep], hi[keep]
+        if steps.size == 0:
             continue
-        (line,) = ax.plot(x, mean, marker="." if x.size < 30 else None, label=label)
-        ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        (line,) = ax.plot(steps, mean, marker="." if steps.size < 30 else None, label=label)
+        ax.fill_between(steps, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
     if threshold is not None:
         ax.axhline(threshold, color="0.4", ls="--", lw=0.8, label=f"threshold {threshold:g}")
-    ax.set_xlabel("env steps")
+    ax.set_xlabel("env steps" if x == "env_steps" else "training wall (s)")
     ax.set_ylabel(key)
     if title:
         ax.set_title(title, fontsize=9)
     ax.legend(fontsize=7)
+    return _save(fig, path)
+
+
+def plot_comparison(
+    runs: dict[str, list[dict]],
+    key: str = "eval_success_rate",
+    threshold: float | None = 0.9,
+    path: str | None = None,
+) -> Any:
+    """``python -m darcjax.compare --plot``: :func:`plot_seed_curves` against env steps (left) and training
+    wall seconds (right), side by side. Returns the figure."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(11, 3.5))
+    plot_seed_curves(runs, key, threshold, fig.add_subplot(1, 2, 1))
+    plot_seed_curves(runs, key, threshold, fig.add_subplot(1, 2, 2), x="wall_s")
+    fig.tight_layout()
     return _save(fig, path)
 
 

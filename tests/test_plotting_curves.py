@@ -1,6 +1,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from darcjax.evaluation import Outcomes
 from darcjax.plotting import plot_curves, plot_trajectories
@@ -80,6 +81,27 @@ def test_seed_curves_one_mean_line_and_band_per_run(tmp_path):
     assert band[:, 1].min() == 0.25 and band[:, 1].max() == 1.0
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["a", "b", "threshold 0.6"]
     assert len(plot_seed_curves(runs, threshold=None).axes[0].lines) == 2
+
+
+def test_seed_curves_against_wall_seconds_place_each_step_at_its_wall_time(tmp_path):
+    from darcjax.plotting import plot_comparison, plot_seed_curves
+
+    # seed 0 logs the wall of its program; a second program's seed reached the same steps later
+    rows = _eval_rows({0: [0.2, 0.4, 0.6]}) + [
+        {"env_steps": 100.0 * (i + 1), "seed": 1.0, "wall_s": 10.0 * (i + 1), "eval_success_rate": v}
+        for i, v in enumerate([0.0, 0.2, 0.4])
+    ]
+    rows.append({"env_steps": 400.0, "seed": 0.0, "wall_s": math.nan, "eval_success_rate": 0.9})
+    ax = plot_seed_curves({"a": rows}, threshold=None, x="wall_s").axes[0]
+    # the largest wall at each step (the slower program's), the step without a wall left out
+    np.testing.assert_array_equal(ax.lines[0].get_xdata(), [10.0, 20.0, 30.0])
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), [0.1, 0.3, 0.5])
+    assert ax.get_xlabel() == "training wall (s)"
+    with pytest.raises(ValueError, match="x must be"):
+        plot_seed_curves({"a": rows}, x="episodes")
+    fig = plot_comparison({"a": rows}, path=str(tmp_path / "c.png"))
+    assert [a.get_xlabel() for a in fig.axes] == ["env steps", "training wall (s)"]
+    assert (tmp_path / "c.png").stat().st_size > 5000
 
 
 def test_throughput_log_log_with_the_linear_reference(tmp_path):
