@@ -1,7 +1,10 @@
 """A ROS 2 node driving a TurtleBot3 with an exported darcjax policy: LaserScan + Odometry in, Twist out.
 
-    ros2 run ... python examples/ros2_policy_node.py --ros-args -p policy:=exported/NAME \\
-        -p goal_x:=2.0 -p goal_y:=0.5
+    ros2 run ... python examples/ros2_policy_node.py --ros-args -p goal_x:=2.0 -p goal_y:=0.5
+    ros2 run ... python examples/ros2_policy_node.py --ros-args -p policy:=exported/NAME -p goal_x:=2.0
+
+The ``policy`` parameter is an export folder or the name of a policy shipped with darcjax; by default the
+shipped ``general`` policy (trained on the layout mix; darcjax/policies/general/README.md).
 
 Topics: ``/scan`` (sensor_msgs/LaserScan), ``/odom`` (nav_msgs/Odometry), ``/cmd_vel`` (geometry_msgs/Twist).
 The goal is given in the odometry frame (parameters ``goal_x``, ``goal_y``, m). Every ``control_dt`` of the
@@ -104,7 +107,7 @@ if rclpy is not None:
 
         def __init__(self) -> None:
             super().__init__("darcjax_policy")
-            path = self.declare_parameter("policy", "exported/policy").value
+            path = self.declare_parameter("policy", "general").value
             goal = (self.declare_parameter("goal_x", 1.0).value, self.declare_parameter("goal_y", 0.0).value)
             self.controller = PolicyController(path, goal)
             self.scan: LaserScan | None = None

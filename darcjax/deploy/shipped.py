@@ -2,7 +2,8 @@
 
 A shipped policy is an export folder as ``python -m darcjax.export`` writes it (``policy.json``,
 ``policy.safetensors``, ``policy.onnx``), with the run's ``config.yaml``, ``metrics.csv`` and held-out table
-beside it. None ships yet: :func:`shipped_names` lists what an install holds.
+beside it. :func:`shipped_names` lists what an install holds (``general``: trained on the layout mix, its
+README.md gives its held-out table).
 """
 
 from __future__ import annotations
