@@ -37,6 +37,9 @@ except ImportError:
     rclpy = None
 
 
+DEFAULT_POLICY = "general"  # the policy shipped with darcjax (darcjax/policies/general)
+
+
 def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
     """Yaw (rad) of a quaternion (the rotation about z of a planar robot)."""
     return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
@@ -107,7 +110,7 @@ if rclpy is not None:
 
         def __init__(self) -> None:
             super().__init__("darcjax_policy")
-            path = self.declare_parameter("policy", "general").value
+            path = self.declare_parameter("policy", DEFAULT_POLICY).value
             goal = (self.declare_parameter("goal_x", 1.0).value, self.declare_parameter("goal_y", 0.0).value)
             self.controller = PolicyController(path, goal)
             self.scan: LaserScan | None = None
