@@ -8,9 +8,8 @@ the env steps and training wall seconds at which the seed-mean of ``--key`` (def
 success) first reaches ``--threshold``, each seed's own first env steps there, the seed-mean at the end
 and at its best, and how the seeds spread at the end: the standard deviation over seeds of their final
 values, and the mean and standard deviation over seeds of each seed's mean over its last ``--last``
-evaluations. ``--plot`` draws the seed-mean curves with their min-max band, against env steps and against training
-wall seconds. Training wall seconds
-exclude compilation and include evaluation.
+evaluations. ``--plot`` draws the seed-mean curves with their min-max band, against env steps and
+against training wall seconds. Training wall seconds exclude compilation and include evaluation.
 
 ``--ci LEVEL`` (0.95, say) adds a percentile bootstrap interval over seeds to the env steps and wall
 seconds to the threshold and to the final seed mean; ``--baseline LABEL`` adds each run's ratio of env steps
