@@ -271,6 +271,20 @@ def test_ros2_example_logic_without_rclpy(export_dir, env, render):
     assert near.reached and (near.v, near.w) == (0.0, 0.0)
 
 
+def test_the_ros2_example_drives_the_shipped_general_policy_by_default():
+    ex = _example()
+    folder = shipped.SHIPPED_DIR / "general"
+    ctl = ex.PolicyController(ex.DEFAULT_POLICY, (2.0, 0.0))
+    assert ctl.policy.folder == folder
+    ranges = np.full(360, np.inf)  # nothing in range: the driver's inf
+    out = ctl.step(ranges, 0.0, 2 * math.pi / 360, 0.12, 3.5, (0.0, 0.0), 0.0)
+    policy = load_policy(folder)
+    obs = policy.observation(ranges, 0.0, 2 * math.pi / 360, 0.12, 3.5, (2.0, 0.0), 0.0, 0.0)
+    np.testing.assert_allclose(out.obs, obs, atol=1e-6)
+    assert (out.v, out.w) == pytest.approx(tuple(policy.limiter()(policy.act(obs))), abs=1e-6)
+    assert not out.reached
+
+
 # --- malformed input never moves the robot -------------------------------------------------------------------
 
 SCAN = dict(

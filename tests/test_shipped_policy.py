@@ -2,11 +2,8 @@
 other and with darcjax's own acting rule, its config is the one its config file gives, and its README's
 table is its held-out JSON."""
 
-import importlib.util
 import json
-import math
 import re
-import sys
 from pathlib import Path
 
 import jax
@@ -81,21 +78,3 @@ def test_its_readme_table_is_its_heldout_json():
     metrics = (FOLDER / "metrics.csv").read_text().splitlines()
     last = dict(zip(metrics[0].split(","), metrics[-1].split(","), strict=True))
     assert int(float(last["env_steps"])) == table["env_steps"]
-
-
-def test_the_ros2_example_drives_it_by_default():
-    spec = importlib.util.spec_from_file_location(
-        "ros2_node_default", ROOT / "examples" / "ros2_policy_node.py"
-    )
-    ex = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = ex  # dataclasses look their module up there
-    spec.loader.exec_module(ex)
-    ctl = ex.PolicyController(ex.DEFAULT_POLICY, (2.0, 0.0))
-    assert ctl.policy.folder == FOLDER
-    ranges = np.full(360, np.inf)  # nothing in range: the driver's inf
-    out = ctl.step(ranges, 0.0, 2 * math.pi / 360, 0.12, 3.5, (0.0, 0.0), 0.0)
-    policy = load_policy(FOLDER)
-    obs = policy.observation(ranges, 0.0, 2 * math.pi / 360, 0.12, 3.5, (2.0, 0.0), 0.0, 0.0)
-    np.testing.assert_allclose(out.obs, obs, atol=1e-6)
-    assert (out.v, out.w) == pytest.approx(tuple(policy.limiter()(policy.act(obs))), abs=1e-6)
-    assert not out.reached
