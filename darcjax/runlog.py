@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import csv
 import math
+import sys
 from pathlib import Path
+from typing import Any
 
 LEADING = ("env_steps", "seed", "wall_s", "env_steps_per_s")
 
@@ -58,6 +60,24 @@ def check_metrics(run_dir: str | Path) -> None:
         _read_table(path, partial_last=True)
 
 
+def summary_writer(log_dir: str, purge_step: int | None = None) -> Any:
+    """A ``tensorboardX.SummaryWriter`` for ``log_dir``, imported without torch where torch is not loaded yet.
+
+    tensorboardX's writer module imports torch when it can, only to name ``torch.Tensor`` in type hints;
+    with the export extra installed that costs about 2 s at every run's start (2.7 s against 0.6 s for the
+    import on a 2-core CPU). Scalars, all a run writes, do not touch torch, and a later ``import torch``
+    works as usual."""
+    block = "torch" not in sys.modules
+    if block:
+        sys.modules["torch"] = None  # makes `import torch` raise ImportError, which tensorboardX allows for
+    try:
+        from tensorboardX import SummaryWriter
+    finally:
+        if block and sys.modules.get("torch", 0) is None:
+            del sys.modules["torch"]
+    return SummaryWriter(log_dir, purge_step=purge_step)
+
+
 class RunLog:
     """Appends rows to ``metrics.csv`` and scalars to TensorBoard under ``tb/``."""
 
@@ -70,9 +90,7 @@ class RunLog:
             self._fields = _read_table(self.path, partial_last=True)[0]
         self._tb = None
         if tensorboard:
-            from tensorboardX import SummaryWriter
-
-            self._tb = SummaryWriter(str(Path(run_dir) / "tb"), purge_step=purge_step)
+            self._tb = summary_writer(str(Path(run_dir) / "tb"), purge_step=purge_step)
 
     def write(self, rows: list[dict]) -> None:
         if not rows:
