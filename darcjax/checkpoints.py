@@ -51,6 +51,13 @@ def _to_saved(tree: Any) -> dict[str, Any]:
     return {jax.tree_util.keystr(p): x for p, x in flat if getattr(x, "size", 1) > 0}
 
 
+def _to_host(tree: Any) -> dict[str, Any]:
+    """:func:`_to_saved` as host (NumPy) arrays, in one transfer. Orbax writes a NumPy leaf in about a third
+    of a device array's time (measured: 250 small leaves, 0.25 s against 0.6-0.8 s on a CPU), and a train
+    state has a few hundred leaves; a restore still returns device arrays shaped and placed as its template."""
+    return jax.device_get(_to_saved(tree))
+
+
 def _from_saved(saved: dict[str, Any], template: Any) -> Any:
     paths, treedef = jax.tree_util.tree_flatten_with_path(template)
     leaves = [saved.get(jax.tree_util.keystr(p), x) for p, x in paths]
@@ -198,8 +205,8 @@ class Checkpoints:
     def save(self, step: int, state: dict, meta: dict) -> None:
         """Save a full train state (a dict pytree with an ``agent`` entry) at ``step`` env steps."""
         args = ocp.args.Composite(
-            state=ocp.args.StandardSave(_to_saved(state)),
-            agent=ocp.args.StandardSave(_to_saved(state["agent"])),
+            state=ocp.args.StandardSave(_to_host(state)),
+            agent=ocp.args.StandardSave(_to_host(state["agent"])),
             meta=ocp.args.JsonSave(meta),
         )
         self._last.save(step, args)
@@ -209,7 +216,7 @@ class Checkpoints:
         if step in self._best.steps():  # a resumed run re-evaluating a step an earlier attempt saved
             self._best.mgr.delete(step)
         args = ocp.args.Composite(
-            agent=ocp.args.StandardSave(_to_saved(agent_state)), meta=ocp.args.JsonSave(meta)
+            agent=ocp.args.StandardSave(_to_host(agent_state)), meta=ocp.args.JsonSave(meta)
         )
         self._best.save(step, args, force=True)
 
