@@ -125,6 +125,29 @@ def verify(folder: Path, items: Sequence[str]) -> None:
             raise CheckpointError(f"{folder / name} does not match its SHA-256 in {SUMS_FILE} (damaged)")
 
 
+def fit(item_dir: Path, template: dict[str, Any]) -> None:
+    """ValueError naming the first leaf of the flat ``template`` (path -> array or shape struct) that the
+    orbax item in ``item_dir`` does not hold with that shape and dtype, or the first stored leaf the template
+    lacks. Read from the item's metadata before any array: a restore that orbax abandons part-way leaves
+    its reading threads to print tracebacks after the command's one-line error."""
+    try:
+        stored = ocp.StandardCheckpointHandler().metadata(item_dir).tree
+    except Exception as e:  # noqa: BLE001 - orbax raises plain Exceptions on a bad metadata file
+        raise CheckpointError(f"{item_dir} cannot be read ({type(e).__name__}: {str(e)[:200]})") from None
+    for path, want in template.items():
+        if path not in stored:
+            raise ValueError(f"{path} is not in the checkpoint")
+        have = stored[path]
+        if tuple(have.shape) != tuple(want.shape) or have.dtype != want.dtype:
+            raise ValueError(
+                f"{path} is stored as {have.dtype}{list(have.shape)}, this config's is "
+                f"{want.dtype}{list(want.shape)}"
+            )
+    extra = sorted(set(stored) - set(template))
+    if extra:
+        raise ValueError(f"the checkpoint holds {extra[0]}, which this config's state has not")
+
+
 class _Manager:
     """One orbax manager (``checkpoints/`` or ``best/``) and the checks around it."""
 
@@ -174,11 +197,19 @@ class _Manager:
         write_sums(self.folder(step))
 
     def restore(
-        self, step: int, args: dict[str, Any], log: Callable[[str], None], check: Sequence[str] = ()
+        self,
+        step: int,
+        args: dict[str, Any],
+        log: Callable[[str], None],
+        check: Sequence[str] = (),
+        shapes: dict[str, dict[str, Any]] | None = None,
     ) -> dict[str, Any]:
         """Restore of ``args`` (item name -> orbax restore args) at ``step``, after checking the files of
-        those items and of ``check``."""
+        those items and of ``check``, and that the leaves stored of each item of ``shapes`` are those of its
+        flat template (:func:`fit`)."""
         self.check(step, tuple(dict.fromkeys([*args, *check])), log)
+        for item, template in (shapes or {}).items():
+            fit(self.folder(step) / item, template)
         try:
             return self.mgr.restore(step, args=ocp.args.Composite(**args))
         except (ValueError, TypeError, KeyError):  # shapes or structure differ from the template
@@ -326,7 +357,7 @@ class Checkpoints:
         step = cls._step(mgr, step)
         abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _to_saved(template))
         args = {item: ocp.args.StandardRestore(abstract), "meta": ocp.args.JsonRestore()}
-        out = mgr.restore(step, args, log, check)
+        out = mgr.restore(step, args, log, check, shapes={item: abstract})
         return _from_saved(out[item], template), out["meta"]
 
     def close(self) -> None:

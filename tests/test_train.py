@@ -526,4 +526,9 @@ def test_resume_from_a_checkpoint_of_another_shape_is_refused_clearly(tmp_path):
     text = (d / "config.yaml").read_text()
     assert "- 16" in text
     (d / "config.yaml").write_text(text.replace("- 16", "- 24"))
-    assert train.main(["--resume", str(d)]) == 2
+    p = _cli(["--resume", str(d)])
+    assert p.returncode == 2, p.stderr
+    # one line naming the first leaf that differs, found before orbax reads an array (a restore orbax
+    # abandons part-way leaves its threads printing "Event loop is closed" tracebacks after the line)
+    assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
+    assert "is stored as float32[1, 16], this config's is float32[1, 24]" in p.stderr, p.stderr
