@@ -63,10 +63,13 @@ loadgroup`` in pyproject.toml), so it is built once, not once per worker."""
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
     for item in items:
-        for name in SHARED_FIXTURES:
-            if name in item.fixturenames:
-                item.add_marker(pytest.mark.xdist_group(name))
-                break
+        if item.get_closest_marker("xdist_group"):
+            continue
+        # The rest run a module to a worker: a module's tests mostly build the same programs, and two
+        # workers that start one at the same time (xdist hands out neighbouring tests in turn) both compile
+        # it, the persistent cache being still empty.
+        group = next((n for n in SHARED_FIXTURES if n in item.fixturenames), item.path.stem)
+        item.add_marker(pytest.mark.xdist_group(group))
     if XLA_DEFAULT:
         return
     marked = [i for i in items if i.get_closest_marker("xla_default")]
