@@ -22,8 +22,14 @@ def test_the_recorded_episodes_hold_at_xlas_default_optimisation(tmp_path):
         # start banks built at level 0 hold other bits: the child builds its own
         "DARCJAX_TEST_BANK_CACHE": str(tmp_path / "banks"),
     }
+    # only the modules that mark tests (collecting the whole suite again costs its imports)
+    files = [
+        str(f)
+        for f in sorted((ROOT / "tests").glob("test_*.py"))
+        if f.name != Path(__file__).name and "mark.xla_default" in f.read_text()
+    ]
     p = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "xla_default", "tests"],
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "xla_default", *files],
         cwd=ROOT,
         env=env,
         capture_output=True,
