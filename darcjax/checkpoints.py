@@ -251,6 +251,13 @@ class Checkpoints:
         )
         self._best.save(step, args, force=True)
 
+    def check_fits(self, template: Any, step: int, log: Callable[[str], None] = print) -> None:
+        """Check the full checkpoint at ``step`` against its checksums (:class:`CheckpointError`) and its
+        stored leaves against ``template``'s shapes and dtypes (ValueError, :func:`fit`), reading no array:
+        what a resume can refuse before it compiles."""
+        self._last.check(step, FULL_ITEMS, log)
+        fit(self.folder(step) / "state", _to_saved(template))
+
     def latest(self) -> int | None:
         steps = self._last.steps()
         return steps[-1] if steps else None

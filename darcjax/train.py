@@ -151,9 +151,44 @@ def _prepare(config: Config, run_dir: Path, seeds: int, resume: bool, log: Any) 
     tr, fns = built.trainer, built.fns
     poolslib.check_memory(config.pools, tr.env.observation_size, tr.env.action_size, copies=seeds)
     keys = seed_keys(config.train.seed, seeds)
-    jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
+    state = jax.eval_shape(fns.init, keys)  # trace-time refusals (demonstrations that do not fit their pool)
     check_run_memory(tr, fns, keys, seeds)
+    if resume:
+        _check_resume_fits(run_dir, tr, state)
     return built, keys, key
+
+
+def _not_fitting(folder: Path, e: Exception) -> ResumeError:
+    return ResumeError(
+        f"{folder} does not fit this config's train state (written by another darcjax version, or another "
+        f"environment model?): {str(e).splitlines()[0]}"
+    )
+
+
+def _check_resume_fits(run_dir: Path, tr: Trainer, state: Any) -> None:
+    """:class:`ResumeError` when the newest checkpoint's leaves are not those of this config's train state
+    (``state``: its shapes), found from the checkpoint's metadata before the compile. A damaged newest
+    checkpoint is left to the resume itself, which falls back past it."""
+    if not (run_dir / "checkpoints").is_dir():
+        return
+    ckpt = Checkpoints(run_dir, tr.config.train.keep_checkpoints, read_only=True)
+    quiet = lambda *_: None  # noqa: E731 - the resume itself says what it finds
+    try:
+        step = ckpt.latest()
+        if step is None:
+            return
+        try:
+            meta = CheckpointMeta.from_meta(ckpt.meta(step, log=quiet), tr.steps_per_chunk)
+        except (CheckpointError, KeyError, TypeError, ValueError):
+            return
+        try:
+            ckpt.check_fits(checkpoint_tree(state, meta.pools_included), step, quiet)
+        except CheckpointError:
+            return
+        except ValueError as e:
+            raise _not_fitting(ckpt.folder(step), e) from None
+    finally:
+        ckpt.close()
 
 
 def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
@@ -272,10 +307,7 @@ class _Loop:
         except CheckpointError as e:
             raise ResumeError(f"{e}; nothing to resume from") from None
         except (ValueError, TypeError, KeyError) as e:  # orbax: shapes or structure differ
-            raise ResumeError(
-                f"{self.run_dir / 'checkpoints' / str(ckpt.latest())} does not fit this config's train state "
-                f"(written by another darcjax version, or another environment model?): {str(e).splitlines()[0]}"
-            ) from e
+            raise _not_fitting(self.run_dir / "checkpoints" / str(ckpt.latest()), e) from e
         at = CheckpointMeta.from_meta(meta, spc)
         state = state.replace(
             agent=tree["agent"], env=tree["env"], key=tree["key"], env_steps=tree["env_steps"]

@@ -532,3 +532,4 @@ def test_resume_from_a_checkpoint_of_another_shape_is_refused_clearly(tmp_path):
     # abandons part-way leaves its threads printing "Event loop is closed" tracebacks after the line)
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
     assert "is stored as float32[1, 16], this config's is float32[1, 24]" in p.stderr, p.stderr
+    assert "compiled in" not in p.stdout  # refused from the checkpoint's metadata, before the compile
