@@ -2,8 +2,8 @@
 (NumPy) arrays, the choice :class:`darcjax.checkpoints.Checkpoints` makes.
 
 One JSON line per variant on stdout: ``leaves`` and ``mbytes`` of the tree, ``save_s`` the median of
-``--repeats`` saves (each into a fresh step folder, waited on, checksums left out), and for the host
-variant the transfer it adds (``to_host_s``, included in ``save_s``).
+``--repeats`` saves after an untimed one (each into a fresh step folder, waited on, checksums left out),
+and for the host variant the transfer it adds (``to_host_s``, included in ``save_s``).
 
     python benchmarks/checkpoint_save.py --config configs/quick.yaml --set env.num_envs=4
     python benchmarks/checkpoint_save.py --config configs/corridor_3m.yaml --repeats 5
@@ -33,14 +33,15 @@ def save_times(tree: dict, host: bool, repeats: int, root: Path) -> tuple[list[f
     opts = ocp.CheckpointManagerOptions(create=True, enable_async_checkpointing=False)
     mgr = ocp.CheckpointManager(root, options=opts)
     saves, transfers = [], []
-    for step in range(repeats):
+    for step in range(-1, repeats):  # step -1: untimed, so one-off set-up costs neither variant
         t0 = time.perf_counter()
         leaves = _to_host(tree) if host else _to_saved(tree)
         t1 = time.perf_counter()
-        mgr.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(leaves)))
+        mgr.save(step + 1, args=ocp.args.Composite(state=ocp.args.StandardSave(leaves)))
         mgr.wait_until_finished()
-        saves.append(time.perf_counter() - t0)
-        transfers.append(t1 - t0)
+        if step >= 0:
+            saves.append(time.perf_counter() - t0)
+            transfers.append(t1 - t0)
     mgr.close()
     return saves, transfers
 

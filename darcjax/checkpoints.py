@@ -52,9 +52,10 @@ def _to_saved(tree: Any) -> dict[str, Any]:
 
 
 def _to_host(tree: Any) -> dict[str, Any]:
-    """:func:`_to_saved` as host (NumPy) arrays, in one transfer. Orbax writes a NumPy leaf in about a third
-    of a device array's time (measured: 250 small leaves, 0.25 s against 0.6-0.8 s on a CPU), and a train
-    state has a few hundred leaves; a restore still returns device arrays shaped and placed as its template."""
+    """:func:`_to_saved` as host (NumPy) arrays, in one transfer. Orbax writes a train state of NumPy leaves in
+    half to three quarters of the time it takes for device arrays (its cost is mostly per leaf, and a state
+    has about 200; ``benchmarks/checkpoint_save.py``); a restore still returns device arrays shaped and
+    placed as its template."""
     return jax.device_get(_to_saved(tree))
 
 
@@ -130,18 +131,22 @@ def fit(item_dir: Path, template: dict[str, Any]) -> None:
     orbax item in ``item_dir`` does not hold with that shape and dtype, or the first stored leaf the template
     lacks. Read from the item's metadata before any array: a restore that orbax abandons part-way leaves
     its reading threads to print tracebacks after the command's one-line error."""
+    handler = ocp.StandardCheckpointHandler()
     try:
-        stored = ocp.StandardCheckpointHandler().metadata(item_dir).tree
+        stored = handler.metadata(item_dir).tree
     except Exception as e:  # noqa: BLE001 - orbax raises plain Exceptions on a bad metadata file
         raise CheckpointError(f"{item_dir} cannot be read ({type(e).__name__}: {str(e)[:200]})") from None
+    finally:
+        handler.close()
     for path, want in template.items():
         if path not in stored:
             raise ValueError(f"{path} is not in the checkpoint")
         have = stored[path]
         if tuple(have.shape) != tuple(want.shape) or have.dtype != want.dtype:
+            hint = "" if have.dtype == want.dtype else " (JAX_ENABLE_X64 or a compute dtype set otherwise?)"
             raise ValueError(
                 f"{path} is stored as {have.dtype}{list(have.shape)}, this config's is "
-                f"{want.dtype}{list(want.shape)}"
+                f"{want.dtype}{list(want.shape)}{hint}"
             )
     extra = sorted(set(stored) - set(template))
     if extra:
@@ -252,11 +257,15 @@ class Checkpoints:
         self._best.save(step, args, force=True)
 
     def check_fits(self, template: Any, step: int, log: Callable[[str], None] = print) -> None:
-        """Check the full checkpoint at ``step`` against its checksums (:class:`CheckpointError`) and its
-        stored leaves against ``template``'s shapes and dtypes (ValueError, :func:`fit`), reading no array:
-        what a resume can refuse before it compiles."""
-        self._last.check(step, FULL_ITEMS, log)
-        fit(self.folder(step) / "state", _to_saved(template))
+        """ValueError (:func:`fit`) when the full checkpoint at ``step`` does not hold ``template``'s leaves
+        with their shapes and dtypes, reading no array: what a resume can refuse before it compiles. Its
+        checksums are checked only then (:class:`CheckpointError`: damage, not a mismatch), as the restore
+        checks them anyway and a checkpoint with its pools can hold gigabytes."""
+        try:
+            fit(self.folder(step) / "state", _to_saved(template))
+        except (ValueError, CheckpointError):
+            self._last.check(step, FULL_ITEMS, log)
+            raise
 
     def latest(self) -> int | None:
         steps = self._last.steps()

@@ -55,21 +55,14 @@ def tiny_finished(tmp_path_factory) -> Path:
     return d
 
 
-SHARED_FIXTURES = ("four_devices", "general_run", "exported")
-"""Module fixtures that take half a minute or more (a 4-device child process, a mixed-layout training run, an
-export through the command line): the tests that use one run on one pytest-xdist worker (``--dist
-loadgroup`` in pyproject.toml), so it is built once, not once per worker."""
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list) -> None:
     for item in items:
-        if item.get_closest_marker("xdist_group"):
-            continue
-        # The rest run a module to a worker: a module's tests mostly build the same programs, and two
-        # workers that start one at the same time (xdist hands out neighbouring tests in turn) both compile
-        # it, the persistent cache being still empty.
-        group = next((n for n in SHARED_FIXTURES if n in item.fixturenames), item.path.stem)
-        item.add_marker(pytest.mark.xdist_group(group))
+        # A module's tests run on one pytest-xdist worker (``--dist loadgroup`` in pyproject.toml) unless
+        # marked otherwise: they mostly build the same programs, and two workers that start one at the same
+        # time (xdist hands out neighbouring tests in turn) both compile it into a still empty cache. It
+        # also builds each module fixture once (the 4-device child, the mixed-layout run, the CLI export).
+        if not item.get_closest_marker("xdist_group"):
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
     if XLA_DEFAULT:
         return
     marked = [i for i in items if i.get_closest_marker("xla_default")]

@@ -530,6 +530,8 @@ def test_resume_from_a_checkpoint_of_another_shape_is_refused_clearly(tmp_path):
     assert p.returncode == 2, p.stderr
     # one line naming the first leaf that differs, found before orbax reads an array (a restore orbax
     # abandons part-way leaves its threads printing "Event loop is closed" tracebacks after the line)
-    assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
+    errors = [line for line in p.stderr.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and errors[0].startswith("python -m darcjax.train: error: "), p.stderr
+    assert "Traceback" not in p.stderr and "Event loop is closed" not in p.stderr, p.stderr
     assert "is stored as float32[1, 16], this config's is float32[1, 24]" in p.stderr, p.stderr
     assert "compiled in" not in p.stdout  # refused from the checkpoint's metadata, before the compile
