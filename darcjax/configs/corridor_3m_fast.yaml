@@ -1,37 +1,24 @@
 # corridor_3m.yaml sized for wall-clock speed on one GPU: DARC and the excellent-experience mix as in the
-# faithful config, with 4x the environments, 4x the batch and 2 instead of 8 updates per step.
-# NOT YET MEASURED: a starting point for the GPU sweep of docs/benchmarks.md, not a tuned config; whether
-# it learns corridor_3m, and how fast, is unknown. Use corridor_3m.yaml for results.
+# faithful config, with 2x the environments, 2x the batch, 4 instead of 8 cross updates per iteration (8
+# sampled rows per stored transition instead of 16) and a 3x higher actor learning rate. Chosen by a
+# one-seed sweep of seven settings (docs/results.md, "A config for wall-clock speed on corridor_3m"): every
+# setting with 1,024 or more environments learned to stand still within 4-10M steps. Measured on one H200
+# (3 seeds): 3.5x the faithful config's env steps/s, seed mean at 0.9 after 22.7 s against its 27.1 s,
+# each seed at 0.95 after 16-23 s; the seeds' last evaluations still swing by up to 17 points.
+base: corridor_3m.yaml
 env:
-  arena: corridor_3m
-  robot: waffle
-  num_envs: 1024
-  max_angular_velocity: 0.6
-  lidar_noise: 0.01
+  num_envs: 512
 agent:
-  algo: darc
   actor_lr: 3.0e-4
-  critic_lr: 1.0e-3
-  tau: 0.005
-  critic_regularization: 0.01
-  q_weight: 0.1
-  batch_size: 1024
+  batch_size: 512
 pools:
-  ordinary_capacity: 6200000  # holds the whole run (6M steps, warm-up included)
-  excellent_capacity: 1000000
-  excellent_quantile: 0.1
-  mix_ratio: 0.7
-  repartition_every: 100
+  ordinary_capacity: 3100000  # holds the whole run (3.0M steps, warm-up included)
 train:
-  seed: 0
-  total_env_steps: 6000000
+  total_env_steps: 3000000
   warmup_transitions: 10240
-  updates_per_iteration: 2
-  chunk_iterations: 50
-  eval_every: 204800
-  eval_arena: corridor_3m
-  eval_envs: 1000
-  eval_episodes: 1000
+  updates_per_iteration: 4
+  chunk_iterations: 100
+  eval_every: 102400
   checkpoint_every: 0
   keep_checkpoints: 1
   checkpoint_pools_max_mb: 0
