@@ -4,7 +4,8 @@
                                [--json PATH] [--checkpoint best|last|STEP] [--plot PATH]
                                [--perturb NAME=VALUE ...]
 
-Prints a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
+Prints when the episodes start (seconds since the command's start: what a warm compilation cache
+shortens), then a table (one row per seed, and their pooled figures) and writes JSON with success_rate,
 collision_rate, timeout_rate, mean_path_length_m, spl, episodes, checkpoint (what was loaded: a run
 without a best checkpoint falls back to its last one, and says so), perturb and run (the folder; what
 ``python -m darcjax.tabulate`` labels it by). ``--plot`` draws a sample of
@@ -25,6 +26,7 @@ set's figures under ``sets`` (with its ``per_seed`` figures).
 from __future__ import annotations
 
 import json
+import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -86,12 +88,14 @@ def _evaluate(
     log: Callable[[str], None],
     perturb: Mapping[str, Any] | None = None,
     progress: bool = False,
+    started: Callable[[], None] | None = None,
 ) -> tuple[dict, Outcomes, Config, Any]:
     """:func:`evaluate_run`, and the env the episodes ran in (to draw them over their own layouts).
     ``progress``: a bar on stderr over the rounds of ``train.eval_envs`` episodes, when there are several.
+    ``started``: called once, when the first round of episodes has been compiled and dispatched.
     ConfigError (before any episode runs) when the episodes' outcomes cannot fit in memory."""
     loaded = load_checkpoint(run_dir, which, log)
-    return _evaluate_loaded(loaded, arena, episodes, which, perturb, progress)
+    return _evaluate_loaded(loaded, arena, episodes, which, perturb, progress, started)
 
 
 def _evaluate_loaded(
@@ -101,6 +105,7 @@ def _evaluate_loaded(
     which: str,
     perturb: Mapping[str, Any] | None = None,
     progress: bool = False,
+    started: Callable[[], None] | None = None,
 ) -> tuple[dict, Outcomes, Config, Any]:
     """Evaluate a checkpoint already loaded (:func:`load_checkpoint`'s tuple) on ``arena``, with ``perturb``
     on the evaluation env; see :func:`_evaluate`."""
@@ -123,8 +128,14 @@ def _evaluate_loaded(
 
         bar = tqdm(total=rounds * envs, unit="episode", unit_scale=True, dynamic_ncols=True, leave=False)
 
+    pending = [started] if started is not None else []
+
     def fn_with_progress(agent: Any, round_keys: jax.Array, first: Any) -> Any:
-        out = fn(agent, round_keys, first)
+        out = fn(agent, round_keys, first)  # returns once compiled and dispatched, before the episodes end
+        while pending:
+            if bar is not None:
+                bar.clear()
+            pending.pop()()
         if bar is not None:
             bar.update(envs)
         return out
@@ -154,15 +165,19 @@ def evaluate_suite(
     log: Callable[[str], None] = print,
     perturb: Mapping[str, Any] | None = None,
     progress: bool = False,
+    started: Callable[[], None] | None = None,
 ) -> dict:
     """A run's agent on every arena of ``suite`` (:data:`SUITES`), ``episodes`` episodes each, every set's
     evaluation env with ``perturb`` on top: ``{"suite", "perturb",
     "env_steps", "checkpoint", "checkpoint_requested", "episodes", "sets": {arena: summary}}`` with each
-    set's :func:`darcjax.evaluation.summarize` figures and ``per_seed``."""
+    set's :func:`darcjax.evaluation.summarize` figures and ``per_seed``. ``started`` as for
+    :func:`_evaluate`, for the first set."""
     loaded = load_checkpoint(run_dir, which, log)
     sets = {}
-    for arena in SUITES[suite]:
-        summary, _, _, _ = _evaluate_loaded(loaded, arena, episodes, which, perturb, progress)
+    for i, arena in enumerate(SUITES[suite]):
+        summary, _, _, _ = _evaluate_loaded(
+            loaded, arena, episodes, which, perturb, progress, started if i == 0 else None
+        )
         sets[arena] = summary
     _, _, _, step, source = loaded
     return {
@@ -243,8 +258,16 @@ def main(argv: list[str] | None = None) -> int:
         metavar="NAME=VALUE",
         help=f"evaluate under a perturbation, repeatable; NAME one of {', '.join(PERTURBATIONS)}",
     )
+    t0 = time.perf_counter()
     a = p.parse_args(argv)
     compile_cache.configure(a)
+
+    def started() -> None:
+        # What a warm cache shortens: restore, trace, compile or cache read (the imports come before t0).
+        print(
+            f"episodes started {time.perf_counter() - t0:.1f} s after the command's start (imports not counted)"
+        )
+
     run_dir = Path(a.run)
     if not (run_dir / "config.yaml").is_file():
         p.error(f"--run {run_dir}: not a run folder (no config.yaml)")
@@ -265,7 +288,9 @@ def main(argv: list[str] | None = None) -> int:
         if a.plot:
             p.error("--plot draws one arena's episodes: use it with --arena, not --suite")
         try:
-            result = evaluate_suite(run_dir, a.suite, a.episodes, a.checkpoint, print, perturb, progress=True)
+            result = evaluate_suite(
+                run_dir, a.suite, a.episodes, a.checkpoint, print, perturb, progress=True, started=started
+            )
         except (ConfigError, FileNotFoundError, ValueError) as e:
             p.error(str(e))
         result["run"] = str(run_dir.resolve())  # for python -m darcjax.tabulate
@@ -273,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     try:
         summary, out, _, eval_env = _evaluate(
-            run_dir, a.arena, a.episodes, a.checkpoint, print, perturb, progress=True
+            run_dir, a.arena, a.episodes, a.checkpoint, print, perturb, progress=True, started=started
         )
     except (ConfigError, FileNotFoundError, ValueError) as e:
         p.error(str(e))

@@ -111,6 +111,10 @@ def test_best_falling_back_to_last_is_logged_and_recorded_as_last(tmp_path, no_b
     assert summary["env_steps"] == LAST
     assert "no best checkpoint" in stdout and f"checkpoint last at {LAST} env steps" in stdout
     assert "checkpoint best" not in stdout
+    # one line when the episodes start, with its seconds, before the results
+    start = [line for line in stdout.splitlines() if line.startswith("episodes started ")]
+    assert len(start) == 1 and float(start[0].split()[2]) > 0
+    assert stdout.index("episodes started ") < stdout.index("checkpoint last at")
 
 
 def test_plot_draws_each_trace_over_the_layout_it_ran_in(no_best_evaluation):
