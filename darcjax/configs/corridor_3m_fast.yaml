@@ -1,10 +1,10 @@
 # corridor_3m.yaml sized for wall-clock speed on one GPU: DARC and the excellent-experience mix as in the
 # faithful config, with 2x the environments, 2x the batch, 4 instead of 8 cross updates per iteration (8
 # sampled rows per stored transition instead of 16) and a 3x higher actor learning rate. Chosen by a
-# one-seed sweep of seven settings (docs/results.md, "A config for wall-clock speed on corridor_3m"): every
-# setting with 1,024 or more environments learned to stand still within 4-10M steps. Measured on one H200
+# one-seed sweep of six settings (docs/results.md, "A config for wall-clock speed on corridor_3m"): every
+# setting with 1,024 or more environments failed within 4-10M steps (stood still, or collided). On one H200
 # (3 seeds): 3.5x the faithful config's env steps/s, seed mean at 0.9 after 22.7 s against its 27.1 s,
-# each seed at 0.95 after 16-23 s; the seeds' last evaluations still swing by up to 17 points.
+# each seed at 0.95 after 16-23 s; the seeds' last evaluations still swing by up to 18 points.
 base: corridor_3m.yaml
 env:
   num_envs: 512
