@@ -8,6 +8,10 @@ Where: ``$DARCJAX_COMPILE_CACHE`` if set to a folder, else ``$XDG_CACHE_HOME/dar
 ``~/.cache/darcjax/jax``). ``DARCJAX_COMPILE_CACHE=0`` (or ``off``, ``false``, ``no``) turns it off, as does
 ``--no-compile-cache``. Entries are keyed by JAX on the program, the device and the versions, so a stale entry is
 never used; deleting the folder is always safe.
+
+Beside it, ``FOLDER-programs`` keeps the traced programs themselves (:mod:`darcjax.program_cache`), so a
+repeated run skips tracing too; it is on whenever the compilation cache is, and ``DARCJAX_PROGRAM_CACHE=0``
+turns it off alone.
 """
 
 from __future__ import annotations
@@ -19,7 +23,10 @@ from pathlib import Path
 
 import jax
 
+from darcjax import program_cache
+
 ENV_VAR = "DARCJAX_COMPILE_CACHE"
+PROGRAMS_ENV_VAR = "DARCJAX_PROGRAM_CACHE"
 _OFF = {"0", "off", "false", "no"}
 
 
@@ -27,6 +34,12 @@ def default_dir() -> Path:
     """The user cache folder for compiled programs."""
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "darcjax" / "jax"
+
+
+def programs_dir(folder: Path) -> Path:
+    """Where the traced programs go beside a compilation cache folder (:mod:`darcjax.program_cache`):
+    ``FOLDER-programs``."""
+    return folder.with_name(folder.name + "-programs")
 
 
 def resolve(disabled: bool = False) -> Path | None:
@@ -39,10 +52,13 @@ def resolve(disabled: bool = False) -> Path | None:
 
 def enable(path: str | Path | None = None) -> Path:
     """Turn the persistent cache on in this process, in ``path`` (default :func:`default_dir`), for every
-    program however short its compile (the small ones add up at start-up). Returns the folder."""
+    program however short its compile (the small ones add up at start-up), and the program cache beside it
+    (:func:`programs_dir`) unless ``DARCJAX_PROGRAM_CACHE`` is off. Returns the folder."""
     folder = Path(path).expanduser() if path is not None else default_dir()
     folder.mkdir(parents=True, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", str(folder))
+    off = os.environ.get(PROGRAMS_ENV_VAR, "").strip().lower() in _OFF
+    program_cache.use(None if off else programs_dir(folder))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return folder
@@ -63,9 +79,11 @@ def configure(args: argparse.Namespace) -> Path | None:
     created leaves the cache off, with a one-line note (a read-only home must not stop a run)."""
     folder = resolve(getattr(args, "no_compile_cache", False))
     if folder is None:
+        program_cache.use(None)
         return None
     try:
         return enable(folder)
     except OSError as e:
         print(f"note: compilation cache off ({folder}: {e.strerror})", file=sys.stderr)
+        program_cache.use(None)
         return None

@@ -23,7 +23,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from darcjax import memory, parallel
+from darcjax import memory, parallel, program_cache
 from darcjax.evaluation import over_seeds
 from darcjax.trainer import Trainer, finite
 
@@ -113,11 +113,13 @@ class Programs:
     compile_s: float
 
 
-def compile_programs(fns: Compiled, keys: jax.Array, seeds: int) -> Programs:
+def compile_programs(fns: Compiled, keys: jax.Array, seeds: int, identity: Any = None) -> Programs:
     """Compile init, warm-up, one chunk (with its finiteness check) and the evaluation at once, each in its
     own thread (XLA compiles with the GIL released), from abstract shapes: the compile wall is the slowest
     program's, not the sum.
-    With the persistent compilation cache on (:mod:`darcjax.compile_cache`) a repeated run reads them back.
+    With the persistent compilation cache on (:mod:`darcjax.compile_cache`) a repeated run reads them back,
+    and on one device the traced programs too (:mod:`darcjax.program_cache`: ``identity``, JSON-able, names
+    what the trainer was built from besides its config, such as the demonstrations' digest).
     The state carries :func:`state_shardings`' placement (:func:`place_state`), so the executables take it
     as is."""
     t0 = time.perf_counter()
@@ -126,23 +128,41 @@ def compile_programs(fns: Compiled, keys: jax.Array, seeds: int) -> Programs:
     if where is not None:
         state = jax.tree.map(lambda x, w: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=w), state, where)
     eval_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
+    kept = program_cache.folder() if where is None and fns.trainer.mesh is None else None
+    if kept is not None:
+        # Everything but train.seed, which reaches the programs only through their key inputs (a test checks).
+        config = fns.trainer.config.to_dict()
+        config["train"].pop("seed")
+        parts = {"config": config, "seeds": seeds, "identity": identity}
 
-    def chunk_and_check() -> tuple[Any, Any]:
-        lowered = fns.chunk.lower(state, 0)
-        chunk = lowered.compile()
-        # The check takes the chunk's outputs as they come out of it: its shapes and its shardings.
-        outputs = jax.tree.map(
-            lambda info, where: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=where),
-            lowered.out_info,
-            chunk.output_shardings,
-        )
-        return chunk, fns.check.lower(*outputs).compile()
+        def build(name: str, fn: Any, *args: Any) -> Any:
+            return program_cache.compile_program(kept, name, fn, args, parts)
+
+        def chunk_and_check() -> tuple[Any, Any]:
+            chunk = build("chunk", fns.chunk, state, 0)
+            return chunk, build("check", fns.check, *chunk.out_info)
+
+    else:
+
+        def build(name: str, fn: Any, *args: Any) -> Any:
+            return fn.lower(*args).compile()
+
+        def chunk_and_check() -> tuple[Any, Any]:
+            lowered = fns.chunk.lower(state, 0)
+            chunk = lowered.compile()
+            # The check takes the chunk's outputs as they come out of it: its shapes and its shardings.
+            outputs = jax.tree.map(
+                lambda info, where: jax.ShapeDtypeStruct(info.shape, info.dtype, sharding=where),
+                lowered.out_info,
+                chunk.output_shardings,
+            )
+            return chunk, fns.check.lower(*outputs).compile()
 
     jobs = {
-        "init": lambda: fns.init.lower(keys).compile(),
-        "warmup": lambda: fns.warmup.lower(state).compile(),
+        "init": lambda: build("init", fns.init, keys),
+        "warmup": lambda: build("warmup", fns.warmup, state),
         "chunk": chunk_and_check,
-        "evaluate": lambda: fns.evaluate.lower(state.agent, eval_keys, np.int32(0)).compile(),
+        "evaluate": lambda: build("evaluate", fns.evaluate, state.agent, eval_keys, np.int32(0)),
     }
     with ThreadPoolExecutor(max_workers=len(jobs)) as pool:
         futures = {name: pool.submit(job) for name, job in jobs.items()}

@@ -111,7 +111,7 @@ def run(
     loop = _Loop(tr, run_dir, seeds, with_pools, log)
     try:
         if built.programs is None:
-            programs = compile_programs(built.fns, keys, seeds)
+            programs = compile_programs(built.fns, keys, seeds, identity=key[2])  # the demos' digest
             built.programs = dataclasses.replace(programs, compile_s=0.0)  # what a repeat compiles
             RECENT.put(key, built)
             log(

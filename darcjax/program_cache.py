@@ -1,0 +1,197 @@
+"""Traced programs kept on disk, so a repeated run skips tracing as well as compiling.
+
+JAX's persistent compilation cache (:mod:`darcjax.compile_cache`) keys an entry on the lowered program, so
+even a run whose programs are all in it first traces and lowers them: seconds of Python for the chunk (the
+env step, the pools and the DARC update). This module keeps each program of a run as a :mod:`jax.export`
+artifact instead, named by everything the program is built from, and runs it from there: a warm start
+deserialises and lowers a thin call to it (a fraction of a second) and reads the executable back from the
+compilation cache.
+
+Everything a program is built from goes into its file name (:func:`program_key`): the caller's parts (the
+config without ``train.seed``, which only the programs' inputs carry, the demonstrations' bytes, the seeds),
+the content of darcjax's source files, the versions of the libraries that trace (jax, jaxlib, mujoco,
+mujoco-mjx, flax, optax, chex, numpy), the JAX settings that change a trace, and the device platform and
+kind. A file that does not load, or whose inputs are not the caller's, is traced and written again. Only
+programs on one device use it (:mod:`darcjax.programs` decides); the folder is on exactly when the
+compilation cache is (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off), and deleting it
+is always safe.
+
+A program is exported as a function of its inputs' flat leaves: the pytree structures of its inputs and
+outputs (flax and optax containers, which :mod:`jax.export` does not serialise) are pickled beside it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import json
+import os
+import pickle
+import tempfile
+from collections.abc import Callable, Mapping
+from functools import cache
+from pathlib import Path
+from typing import Any
+
+import jax
+from jax import export
+
+_FOLDER: list[Path] = []
+"""The folder in use (set by :func:`use` from :func:`darcjax.compile_cache.enable`), or empty: off."""
+
+_VERSIONED = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "chex", "numpy")
+_TRACE_FLAGS = (
+    "jax_enable_x64",
+    "jax_default_matmul_precision",
+    "jax_numpy_rank_promotion",
+    "jax_default_prng_impl",
+    "jax_threefry_partitionable",
+)
+FORMAT = 1
+"""Bumped when the file layout changes (part of every key)."""
+
+
+def use(folder: str | Path | None) -> None:
+    """Keep programs in ``folder`` from now on in this process (None: stop)."""
+    _FOLDER.clear()
+    if folder is not None:
+        _FOLDER.append(Path(folder))
+
+
+def folder() -> Path | None:
+    """The folder in use, or None when the program cache is off."""
+    return _FOLDER[0] if _FOLDER else None
+
+
+@cache
+def source_digest() -> str:
+    """SHA-256 of the content of darcjax's source files (their paths inside the package and their bytes)."""
+    root = Path(__file__).parent
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def _version(name: str) -> str:
+    try:
+        return importlib.metadata.version(name)
+    except importlib.metadata.PackageNotFoundError:
+        return "-"
+
+
+def program_key(parts: Mapping[str, Any]) -> str:
+    """Hex digest naming a program: ``parts`` (JSON-able) and what every program depends on besides."""
+    device = jax.devices()[0]
+    everything = {
+        "format": FORMAT,
+        "parts": parts,
+        "source": source_digest(),
+        "versions": {n: _version(n) for n in _VERSIONED},
+        "flags": {f: str(getattr(jax.config, f, None)) for f in _TRACE_FLAGS},
+        "device": [device.platform, device.device_kind, jax.device_count()],
+    }
+    return hashlib.sha256(json.dumps(everything, sort_keys=True, default=str).encode()).hexdigest()[:32]
+
+
+class FlatProgram:
+    """An executable over flat leaves, called with the program's own pytrees: ``program(*args)`` returns what
+    the traced function returned. ``out_info``: its outputs' pytree of ``jax.ShapeDtypeStruct``."""
+
+    def __init__(self, executable: Any, in_tree: Any, out_tree: Any, out_avals: tuple) -> None:
+        self.executable, self.in_tree, self.out_tree = executable, in_tree, out_tree
+        self.out_info = jax.tree.unflatten(
+            out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in out_avals]
+        )
+
+    def __call__(self, *args: Any) -> Any:
+        leaves, tree = jax.tree.flatten(args)
+        if tree != self.in_tree:
+            raise TypeError(
+                f"arguments of another structure than the program's: {tree} against {self.in_tree}"
+            )
+        return jax.tree.unflatten(self.out_tree, self.executable(*leaves))
+
+
+class PlainProgram:
+    """A program compiled without the cache (:func:`compile_program`'s fallback), with ``out_info`` too."""
+
+    def __init__(self, executable: Any, out_info: Any) -> None:
+        self.executable, self.out_info = executable, out_info
+
+    def __call__(self, *args: Any) -> Any:
+        return self.executable(*args)
+
+
+def _avals(leaves: list) -> list[tuple]:
+    """(shape, dtype name) of each input leaf: arrays, typed keys, ``jax.ShapeDtypeStruct`` or Python scalars."""
+    return [
+        (tuple(x.shape), str(x.dtype)) if hasattr(x, "dtype") else ((), str(jax.numpy.asarray(x).dtype))
+        for x in leaves
+    ]
+
+
+def _load(path: Path, in_tree: Any, leaves: list) -> tuple[export.Exported, Any] | None:
+    """(exported, out_tree) from ``path``, or None: missing, unreadable, or for other inputs."""
+    try:
+        with open(path, "rb") as f:
+            stored = pickle.load(f)
+        exp = export.deserialize(bytearray(stored["exported"]))
+        if stored["in_tree"] != in_tree:
+            return None
+        if [(tuple(a.shape), str(a.dtype)) for a in exp.in_avals] != _avals(leaves):
+            return None
+        return exp, stored["out_tree"]
+    except Exception:  # noqa: BLE001 - any damage means: trace it again
+        return None
+
+
+def _export(fn: Callable, in_tree: Any, leaves: list) -> tuple[export.Exported, Any]:
+    """Trace and lower ``fn`` as a function of its inputs' flat leaves; returns it and its output structure."""
+    out_tree: list = []
+
+    def flat(*xs: Any) -> list:
+        out, tree = jax.tree.flatten(fn(*jax.tree.unflatten(in_tree, xs)))
+        out_tree.append(tree)
+        return out
+
+    exp = export.export(jax.jit(flat))(*leaves)
+    return exp, out_tree[0]
+
+
+def _save(path: Path, exp: export.Exported, in_tree: Any, out_tree: Any) -> None:
+    """Write atomically (another process may read or write the same program); a folder that cannot be
+    written leaves the program unsaved, not the run stopped."""
+    data = pickle.dumps({"exported": bytes(exp.serialize()), "in_tree": in_tree, "out_tree": out_tree})
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except OSError:
+        pass
+
+
+def compile_program(
+    where: Path, name: str, fn: Callable, args: tuple, parts: Mapping[str, Any]
+) -> FlatProgram:
+    """``fn`` (jitted) compiled for ``args`` (arrays or ``jax.ShapeDtypeStruct``), from the file of
+    ``name`` and ``parts`` in ``where`` when it has one for these inputs, else traced and written there."""
+    leaves, in_tree = jax.tree.flatten(args)
+    path = where / f"{name}-{program_key({'program': name, **parts})}.jaxexport"
+    loaded = _load(path, in_tree, leaves)
+    try:
+        if loaded is None:
+            exp, out_tree = _export(fn, in_tree, leaves)
+            _save(path, exp, in_tree, out_tree)
+        else:
+            exp, out_tree = loaded
+        lowered = jax.jit(exp.call).lower(*leaves)
+    except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
+        lowered = fn.lower(*args)
+        return PlainProgram(lowered.compile(), lowered.out_info)
+    return FlatProgram(lowered.compile(), in_tree, out_tree, tuple(exp.out_avals))
+
+
+__all__ = ["FlatProgram", "PlainProgram", "compile_program", "folder", "program_key", "source_digest", "use"]

@@ -1,0 +1,127 @@
+"""The traced programs kept on disk (darcjax.program_cache): a repeated run reads them back instead of
+tracing, trains exactly as a run without them, and a damaged or foreign file is traced again."""
+
+import csv
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+from _tiny import TINY
+
+from darcjax import config as cfglib
+from darcjax import program_cache, train
+from darcjax.programs import compiled
+from darcjax.trainer import make_trainer, seed_keys
+
+QUICK = Path(__file__).parent.parent / "configs" / "quick.yaml"
+TIMING = ("wall_s", "env_steps_per_s", "eval_wall_s")
+
+
+def _rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "metrics.csv") as f:
+        return [{k: v for k, v in r.items() if k not in TIMING} for r in csv.DictReader(f)]
+
+
+@pytest.fixture(scope="module")
+def kept(tmp_path_factory):
+    """The program cache on in a folder of its own for this module's runs, and the count of programs traced
+    (``traced``, a list the tests empty)."""
+    folder = tmp_path_factory.mktemp("kept") / "programs"
+    program_cache.use(folder)
+    traced = []
+    mp = pytest.MonkeyPatch()
+    real = program_cache._export
+    mp.setattr(program_cache, "_export", lambda *a: traced.append(1) or real(*a))
+    yield folder, traced
+    mp.undo()
+    program_cache.use(None)
+    train.RECENT.clear()
+
+
+def _run(run_dir: Path) -> None:
+    train.RECENT.clear()  # a run must build its programs, not reuse this process's
+    train.run(cfglib.load(QUICK, TINY), run_dir, progress=False, log=lambda *_: None)
+
+
+def test_a_repeated_run_reads_its_programs_back_and_trains_as_a_run_without_them(
+    kept, tmp_path, tiny_finished
+):
+    folder, traced = kept
+    _run(tmp_path / "first")
+    names = sorted(p.name.split("-")[0] for p in folder.iterdir())
+    assert names == ["check", "chunk", "evaluate", "init", "warmup"] and len(traced) == 5
+    _run(tmp_path / "second")
+    assert len(traced) == 5  # nothing traced again
+    # the same rows as the session's run of this config through jax.jit alone, bit for bit
+    assert _rows(tmp_path / "first") == _rows(tmp_path / "second") == _rows(tiny_finished)
+
+
+def test_a_damaged_or_foreign_program_file_is_traced_again(kept, tmp_path, tiny_finished):
+    folder, traced = kept  # the programs the test above wrote
+    chunk = next(folder.glob("chunk-*"))
+    chunk.write_bytes(b"not a program")
+    init = next(folder.glob("init-*"))
+    init.write_bytes(next(folder.glob("warmup-*")).read_bytes())  # a readable program for other inputs
+    del traced[:]
+    _run(tmp_path / "again")
+    assert len(traced) == 2  # the chunk and init, written again
+    assert _rows(tmp_path / "again") == _rows(tiny_finished)
+    del traced[:]
+    _run(tmp_path / "third")
+    assert traced == []
+
+
+def test_no_program_depends_on_train_seed_which_the_key_leaves_out():
+    # The key omits train.seed (it reaches the programs only through their key inputs): the lowered
+    # programs of two seeds must be the same text.
+    texts = []
+    for seed in (0, 7):
+        cfg = cfglib.load(QUICK, [*TINY, f"train.seed={seed}"])
+        fns = compiled(make_trainer(cfg))
+        keys = seed_keys(seed, 1)
+        state = jax.eval_shape(fns.init, keys)
+        texts.append(
+            [
+                fns.init.lower(keys).as_text(),
+                fns.warmup.lower(state).as_text(),
+                fns.chunk.lower(state, 0).as_text(),
+                fns.evaluate.lower(state.agent, keys, np.int32(0)).as_text(),
+            ]
+        )
+    assert texts[0] == texts[1]
+
+
+def test_the_key_names_the_parts_the_source_and_the_versions(monkeypatch):
+    base = program_cache.program_key({"program": "chunk", "config": {"a": 1}})
+    assert base == program_cache.program_key({"config": {"a": 1}, "program": "chunk"})
+    assert base != program_cache.program_key({"program": "chunk", "config": {"a": 2}})
+    assert base != program_cache.program_key({"program": "warmup", "config": {"a": 1}})
+    monkeypatch.setattr(program_cache, "source_digest", lambda: "edited")
+    assert base != program_cache.program_key({"program": "chunk", "config": {"a": 1}})
+    monkeypatch.undo()
+    monkeypatch.setattr(program_cache, "_version", lambda name: "9.9" if name == "jax" else "1")
+    assert base != program_cache.program_key({"program": "chunk", "config": {"a": 1}})
+
+
+def test_the_commands_keep_programs_beside_the_compilation_cache_and_the_switch_turns_both_off(
+    tmp_path, monkeypatch
+):
+    import argparse
+
+    from darcjax import compile_cache
+
+    before, jax_dir = program_cache.folder(), jax.config.jax_compilation_cache_dir
+    try:
+        compile_cache.enable(tmp_path / "jax")
+        assert program_cache.folder() == tmp_path / "jax-programs"
+        assert compile_cache.configure(argparse.Namespace(no_compile_cache=True)) is None
+        assert program_cache.folder() is None
+        monkeypatch.setenv("DARCJAX_PROGRAM_CACHE", "0")  # the program cache alone off
+        compile_cache.enable(tmp_path / "jax")
+        assert program_cache.folder() is None and jax.config.jax_compilation_cache_dir == str(
+            tmp_path / "jax"
+        )
+    finally:
+        program_cache.use(before)
+        jax.config.update("jax_compilation_cache_dir", jax_dir)
