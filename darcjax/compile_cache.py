@@ -38,8 +38,9 @@ def default_dir() -> Path:
 
 def programs_dir(folder: Path) -> Path:
     """Where the traced programs go beside a compilation cache folder (:mod:`darcjax.program_cache`):
-    ``FOLDER-programs``."""
-    return folder.with_name(folder.name + "-programs")
+    ``FOLDER-programs`` (``/programs`` for the file system's root)."""
+    folder = folder.resolve()
+    return folder.with_name(folder.name + "-programs") if folder.name else folder / "programs"
 
 
 def resolve(disabled: bool = False) -> Path | None:

@@ -9,12 +9,15 @@ compilation cache.
 
 Everything a program is built from goes into its file name (:func:`program_key`): the caller's parts (the
 config without ``train.seed``, which only the programs' inputs carry, the demonstrations' bytes, the seeds),
-the content of darcjax's source files, the versions of the libraries that trace (jax, jaxlib, mujoco,
-mujoco-mjx, flax, optax, chex, numpy), the JAX settings that change a trace, and the device platform and
-kind. A file that does not load, or whose inputs are not the caller's, is traced and written again. Only
-programs on one device use it (:mod:`darcjax.programs` decides); the folder is on exactly when the
-compilation cache is (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off), and deleting it
-is always safe.
+the content of darcjax's source files, Python's and the tracing libraries' versions (jax and its plugins,
+jaxlib, mujoco, mujoco-mjx, flax, optax, chex, numpy, scipy), every JAX setting, and the device platform,
+kind and count. A file that does not load, or whose inputs are not the caller's, is traced and written
+again. darcjax's source is read when this module is imported and again at each compile: if it changed in
+between (a file edited in a running notebook), the programs are traced afresh and nothing is read or
+written. Only programs on one device use it (:mod:`darcjax.programs` decides); the folder is on exactly
+when the compilation cache is (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off,
+``DARCJAX_PROGRAM_CACHE=0`` this one alone), and deleting it is always safe. Its files are pickles: like
+the compilation cache's executables, they are trusted as the user's own.
 
 A program is exported as a function of its inputs' flat leaves: the pytree structures of its inputs and
 outputs (flax and optax containers, which :mod:`jax.export` does not serialise) are pickled beside it.
@@ -27,9 +30,9 @@ import importlib.metadata
 import json
 import os
 import pickle
+import sys
 import tempfile
 from collections.abc import Callable, Mapping
-from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -39,13 +42,20 @@ from jax import export
 _FOLDER: list[Path] = []
 """The folder in use (set by :func:`use` from :func:`darcjax.compile_cache.enable`), or empty: off."""
 
-_VERSIONED = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "flax", "optax", "chex", "numpy")
-_TRACE_FLAGS = (
-    "jax_enable_x64",
-    "jax_default_matmul_precision",
-    "jax_numpy_rank_promotion",
-    "jax_default_prng_impl",
-    "jax_threefry_partitionable",
+_VERSIONED = (
+    "jax",
+    "jaxlib",
+    "jax-cuda12-plugin",
+    "jax-cuda12-pjrt",
+    "jax-cuda13-plugin",
+    "jax-cuda13-pjrt",
+    "mujoco",
+    "mujoco-mjx",
+    "flax",
+    "optax",
+    "chex",
+    "numpy",
+    "scipy",
 )
 FORMAT = 1
 """Bumped when the file layout changes (part of every key)."""
@@ -63,7 +73,6 @@ def folder() -> Path | None:
     return _FOLDER[0] if _FOLDER else None
 
 
-@cache
 def source_digest() -> str:
     """SHA-256 of the content of darcjax's source files (their paths inside the package and their bytes)."""
     root = Path(__file__).parent
@@ -71,6 +80,9 @@ def source_digest() -> str:
     for f in sorted(root.rglob("*.py")):
         h.update(str(f.relative_to(root)).encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+_SOURCE_AT_IMPORT = source_digest()
 
 
 def _version(name: str) -> str:
@@ -87,8 +99,8 @@ def program_key(parts: Mapping[str, Any]) -> str:
         "format": FORMAT,
         "parts": parts,
         "source": source_digest(),
-        "versions": {n: _version(n) for n in _VERSIONED},
-        "flags": {f: str(getattr(jax.config, f, None)) for f in _TRACE_FLAGS},
+        "versions": {"python": sys.version, **{n: _version(n) for n in _VERSIONED}},
+        "flags": {k: str(v) for k, v in sorted(jax.config.values.items())},
         "device": [device.platform, device.device_kind, jax.device_count()],
     }
     return hashlib.sha256(json.dumps(everything, sort_keys=True, default=str).encode()).hexdigest()[:32]
@@ -98,7 +110,7 @@ class FlatProgram:
     """An executable over flat leaves, called with the program's own pytrees: ``program(*args)`` returns what
     the traced function returned. ``out_info``: its outputs' pytree of ``jax.ShapeDtypeStruct``."""
 
-    def __init__(self, executable: Any, in_tree: Any, out_tree: Any, out_avals: tuple) -> None:
+    def __init__(self, executable: Any, in_tree: Any, out_tree: Any, out_avals: Any) -> None:
         self.executable, self.in_tree, self.out_tree = executable, in_tree, out_tree
         self.out_info = jax.tree.unflatten(
             out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in out_avals]
@@ -162,15 +174,21 @@ def _export(fn: Callable, in_tree: Any, leaves: list) -> tuple[export.Exported, 
 def _save(path: Path, exp: export.Exported, in_tree: Any, out_tree: Any) -> None:
     """Write atomically (another process may read or write the same program); a folder that cannot be
     written leaves the program unsaved, not the run stopped."""
-    data = pickle.dumps({"exported": bytes(exp.serialize()), "in_tree": in_tree, "out_tree": out_tree})
+    try:
+        data = pickle.dumps({"exported": bytes(exp.serialize()), "in_tree": in_tree, "out_tree": out_tree})
+    except Exception:  # noqa: BLE001 - a structure pickle cannot write: the program runs, unsaved
+        return
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
         with os.fdopen(fd, "wb") as f:
             f.write(data)
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 would keep a shared cache's other users out
         os.replace(tmp, path)
     except OSError:
-        pass
+        if tmp is not None and os.path.exists(tmp):
+            os.unlink(tmp)
 
 
 def compile_program(
@@ -178,20 +196,29 @@ def compile_program(
 ) -> FlatProgram:
     """``fn`` (jitted) compiled for ``args`` (arrays or ``jax.ShapeDtypeStruct``), from the file of
     ``name`` and ``parts`` in ``where`` when it has one for these inputs, else traced and written there."""
+    if source_digest() != _SOURCE_AT_IMPORT:  # edited since import: what is traced now may be neither
+        return _plain(fn, args)
     leaves, in_tree = jax.tree.flatten(args)
     path = where / f"{name}-{program_key({'program': name, **parts})}.jaxexport"
     loaded = _load(path, in_tree, leaves)
-    try:
-        if loaded is None:
-            exp, out_tree = _export(fn, in_tree, leaves)
-            _save(path, exp, in_tree, out_tree)
-        else:
+    if loaded is not None:
+        try:
             exp, out_tree = loaded
+            return FlatProgram(jax.jit(exp.call).lower(*leaves).compile(), in_tree, out_tree, exp.out_avals)
+        except Exception:  # noqa: BLE001 - a file that loads but does not lower: traced and written again
+            pass
+    try:
+        exp, out_tree = _export(fn, in_tree, leaves)
         lowered = jax.jit(exp.call).lower(*leaves)
     except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
-        lowered = fn.lower(*args)
-        return PlainProgram(lowered.compile(), lowered.out_info)
-    return FlatProgram(lowered.compile(), in_tree, out_tree, tuple(exp.out_avals))
+        return _plain(fn, args)
+    _save(path, exp, in_tree, out_tree)
+    return FlatProgram(lowered.compile(), in_tree, out_tree, exp.out_avals)
+
+
+def _plain(fn: Callable, args: tuple) -> PlainProgram:
+    lowered = fn.lower(*args)
+    return PlainProgram(lowered.compile(), lowered.out_info)
 
 
 __all__ = ["FlatProgram", "PlainProgram", "compile_program", "folder", "program_key", "source_digest", "use"]

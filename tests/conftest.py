@@ -40,6 +40,18 @@ jax.config.update("jax_compilation_cache_dir", str(CACHE))
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
+@pytest.fixture(autouse=True)
+def _program_cache_as_found():
+    """A command's ``main`` called in the test process turns the program cache on (``compile_cache.configure``);
+    the tests after it must not inherit that (a monkeypatched trainer would get a program traced without
+    the patch), so each test leaves it as it found it."""
+    from darcjax import program_cache
+
+    before = program_cache.folder()
+    yield
+    program_cache.use(before)
+
+
 @pytest.fixture(scope="session")
 def tiny_finished(tmp_path_factory) -> Path:
     """A finished run of ``configs/quick.yaml`` with ``_tiny.TINY``: checkpoints at 84, 104, 124 and 144 env

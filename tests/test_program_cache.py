@@ -24,9 +24,10 @@ def _rows(run_dir: Path) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def kept(tmp_path_factory):
+def kept(tmp_path_factory, tiny_finished):
     """The program cache on in a folder of its own for this module's runs, and the count of programs traced
-    (``traced``, a list the tests empty)."""
+    (``traced``, a list the tests empty). ``tiny_finished``, the reference, is built before, without it."""
+    assert program_cache.folder() is None
     folder = tmp_path_factory.mktemp("kept") / "programs"
     program_cache.use(folder)
     traced = []
@@ -39,9 +40,9 @@ def kept(tmp_path_factory):
     train.RECENT.clear()
 
 
-def _run(run_dir: Path) -> None:
+def _run(run_dir: Path, *overrides: str) -> None:
     train.RECENT.clear()  # a run must build its programs, not reuse this process's
-    train.run(cfglib.load(QUICK, TINY), run_dir, progress=False, log=lambda *_: None)
+    train.run(cfglib.load(QUICK, [*TINY, *overrides]), run_dir, progress=False, log=lambda *_: None)
 
 
 def test_a_repeated_run_reads_its_programs_back_and_trains_as_a_run_without_them(
@@ -58,7 +59,9 @@ def test_a_repeated_run_reads_its_programs_back_and_trains_as_a_run_without_them
 
 
 def test_a_damaged_or_foreign_program_file_is_traced_again(kept, tmp_path, tiny_finished):
-    folder, traced = kept  # the programs the test above wrote
+    folder, traced = kept
+    if not any(folder.glob("chunk-*")):  # run alone: write the programs first
+        _run(tmp_path / "first")
     chunk = next(folder.glob("chunk-*"))
     chunk.write_bytes(b"not a program")
     init = next(folder.glob("init-*"))
@@ -70,6 +73,36 @@ def test_a_damaged_or_foreign_program_file_is_traced_again(kept, tmp_path, tiny_
     del traced[:]
     _run(tmp_path / "third")
     assert traced == []
+
+
+def test_a_config_field_is_part_of_the_key(kept, tmp_path, tiny_finished):
+    folder, traced = kept
+    if not any(folder.glob("chunk-*")):
+        _run(tmp_path / "first")
+    del traced[:]
+    # a field the programs do not read (the run's length) still names other programs: all five traced again
+    _run(tmp_path / "longer", "train.total_env_steps=100")
+    assert len(traced) == 5
+    assert _rows(tmp_path / "longer")[: len(_rows(tiny_finished))] == _rows(tiny_finished)
+
+
+def test_what_jax_export_refuses_and_an_edited_source_compile_as_before(
+    kept, tmp_path, tiny_finished, monkeypatch
+):
+    folder, traced = kept
+
+    def refuse(*a, **k):
+        raise ValueError("a custom call export cannot promise")
+
+    monkeypatch.setattr(program_cache.export, "export", refuse)
+    _run(tmp_path / "refused", "train.keep_checkpoints=9")  # programs not in the folder yet
+    assert _rows(tmp_path / "refused") == _rows(tiny_finished)
+    monkeypatch.undo()
+    monkeypatch.setattr(program_cache, "source_digest", lambda: "edited since import")
+    files = sorted(folder.iterdir())
+    del traced[:]
+    _run(tmp_path / "edited", "train.keep_checkpoints=9")
+    assert traced == [] and sorted(folder.iterdir()) == files  # nothing read, traced for the file or written
 
 
 def test_no_program_depends_on_train_seed_which_the_key_leaves_out():
@@ -112,6 +145,10 @@ def test_the_commands_keep_programs_beside_the_compilation_cache_and_the_switch_
     from darcjax import compile_cache
 
     before, jax_dir = program_cache.folder(), jax.config.jax_compilation_cache_dir
+    sizes = (
+        jax.config.jax_persistent_cache_min_compile_time_secs,
+        jax.config.jax_persistent_cache_min_entry_size_bytes,
+    )
     try:
         compile_cache.enable(tmp_path / "jax")
         assert program_cache.folder() == tmp_path / "jax-programs"
@@ -125,3 +162,5 @@ def test_the_commands_keep_programs_beside_the_compilation_cache_and_the_switch_
     finally:
         program_cache.use(before)
         jax.config.update("jax_compilation_cache_dir", jax_dir)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", sizes[0])
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", sizes[1])
