@@ -132,7 +132,7 @@ def _evaluate_loaded(
 
     def fn_with_progress(agent: Any, round_keys: jax.Array, first: Any) -> Any:
         out = fn(agent, round_keys, first)  # returns once compiled and dispatched, before the episodes end
-        while pending:
+        if pending:
             if bar is not None:
                 bar.clear()
             pending.pop()()

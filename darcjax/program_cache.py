@@ -12,12 +12,12 @@ config without ``train.seed``, which only the programs' inputs carry, the demons
 the content of darcjax's source files, Python's and the tracing libraries' versions (jax and its plugins,
 jaxlib, mujoco, mujoco-mjx, flax, optax, chex, numpy, scipy), every JAX setting, and the device platform,
 kind and count. A file that does not load, or whose inputs are not the caller's, is traced and written
-again. darcjax's source is read when this module is imported and again at each compile: if it changed in
-between (a file edited in a running notebook), the programs are traced afresh and nothing is read or
-written. Only programs on one device use it (:mod:`darcjax.programs` decides); the folder is on exactly
-when the compilation cache is (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off,
-``DARCJAX_PROGRAM_CACHE=0`` this one alone), and deleting it is always safe. Its files are pickles: like
-the compilation cache's executables, they are trusted as the user's own.
+again. darcjax's source is read when this module is imported and again when a run compiles (:func:`common`):
+if it changed in between (a file edited in a running notebook), the programs are traced afresh and nothing
+is read or written. Only programs on one device use it (:mod:`darcjax.programs` decides); the folder is on
+exactly when the compilation cache is (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off,
+``DARCJAX_PROGRAM_CACHE=0`` this one alone), and deleting it is always safe. Its files are pickles: like the
+compilation cache's executables, they are trusted as the user's own.
 
 A program is exported as a function of its inputs' flat leaves: the pytree structures of its inputs and
 outputs (flax and optax containers, which :mod:`jax.export` does not serialise) are pickled beside it.
@@ -92,17 +92,27 @@ def _version(name: str) -> str:
         return "-"
 
 
-def program_key(parts: Mapping[str, Any]) -> str:
-    """Hex digest naming a program: ``parts`` (JSON-able) and what every program depends on besides."""
+def common() -> dict | None:
+    """What every program depends on besides its own parts (the source, the versions, the JAX settings, the
+    device), taken once for a run's programs; None when darcjax's source changed since this module was
+    imported (what is traced now may be neither version, so nothing is read or written)."""
+    source = source_digest()
+    if source != _SOURCE_AT_IMPORT:
+        return None
     device = jax.devices()[0]
-    everything = {
+    return {
         "format": FORMAT,
-        "parts": parts,
-        "source": source_digest(),
+        "source": source,
         "versions": {"python": sys.version, **{n: _version(n) for n in _VERSIONED}},
         "flags": {k: str(v) for k, v in sorted(jax.config.values.items())},
         "device": [device.platform, device.device_kind, jax.device_count()],
     }
+
+
+def program_key(parts: Mapping[str, Any], shared: Mapping[str, Any]) -> str:
+    """Hex digest naming a program: its ``parts`` (JSON-able) and what it shares with the others
+    (:func:`common`)."""
+    everything = {"parts": parts, **shared}
     return hashlib.sha256(json.dumps(everything, sort_keys=True, default=str).encode()).hexdigest()[:32]
 
 
@@ -192,14 +202,13 @@ def _save(path: Path, exp: export.Exported, in_tree: Any, out_tree: Any) -> None
 
 
 def compile_program(
-    where: Path, name: str, fn: Callable, args: tuple, parts: Mapping[str, Any]
-) -> FlatProgram:
+    where: Path, name: str, fn: Callable, args: tuple, parts: Mapping[str, Any], shared: Mapping[str, Any]
+) -> FlatProgram | PlainProgram:
     """``fn`` (jitted) compiled for ``args`` (arrays or ``jax.ShapeDtypeStruct``), from the file of
-    ``name`` and ``parts`` in ``where`` when it has one for these inputs, else traced and written there."""
-    if source_digest() != _SOURCE_AT_IMPORT:  # edited since import: what is traced now may be neither
-        return _plain(fn, args)
+    ``name``, ``parts`` and ``shared`` (:func:`common`) in ``where`` when it has one for these inputs, else
+    traced and written there."""
     leaves, in_tree = jax.tree.flatten(args)
-    path = where / f"{name}-{program_key({'program': name, **parts})}.jaxexport"
+    path = where / f"{name}-{program_key({'program': name, **parts}, shared)}.jaxexport"
     loaded = _load(path, in_tree, leaves)
     if loaded is not None:
         try:
@@ -211,14 +220,19 @@ def compile_program(
         exp, out_tree = _export(fn, in_tree, leaves)
         lowered = jax.jit(exp.call).lower(*leaves)
     except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
-        return _plain(fn, args)
+        plain = fn.lower(*args)
+        return PlainProgram(plain.compile(), plain.out_info)
     _save(path, exp, in_tree, out_tree)
     return FlatProgram(lowered.compile(), in_tree, out_tree, exp.out_avals)
 
 
-def _plain(fn: Callable, args: tuple) -> PlainProgram:
-    lowered = fn.lower(*args)
-    return PlainProgram(lowered.compile(), lowered.out_info)
-
-
-__all__ = ["FlatProgram", "PlainProgram", "compile_program", "folder", "program_key", "source_digest", "use"]
+__all__ = [
+    "FlatProgram",
+    "PlainProgram",
+    "common",
+    "compile_program",
+    "folder",
+    "program_key",
+    "source_digest",
+    "use",
+]

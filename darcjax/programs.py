@@ -129,14 +129,15 @@ def compile_programs(fns: Compiled, keys: jax.Array, seeds: int, identity: Any =
         state = jax.tree.map(lambda x, w: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=w), state, where)
     eval_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
     kept = program_cache.folder() if where is None and fns.trainer.mesh is None else None
-    if kept is not None:
+    shared = program_cache.common() if kept is not None else None
+    if kept is not None and shared is not None:
         # Everything but train.seed, which reaches the programs only through their key inputs (a test checks).
         config = fns.trainer.config.to_dict()
         config["train"].pop("seed")
         parts = {"config": config, "seeds": seeds, "identity": identity}
 
         def build(name: str, fn: Any, *args: Any) -> Any:
-            return program_cache.compile_program(kept, name, fn, args, parts)
+            return program_cache.compile_program(kept, name, fn, args, parts, shared)
 
         def chunk_and_check() -> tuple[Any, Any]:
             chunk = build("chunk", fns.chunk, state, 0)

@@ -126,15 +126,22 @@ def test_no_program_depends_on_train_seed_which_the_key_leaves_out():
 
 
 def test_the_key_names_the_parts_the_source_and_the_versions(monkeypatch):
-    base = program_cache.program_key({"program": "chunk", "config": {"a": 1}})
-    assert base == program_cache.program_key({"config": {"a": 1}, "program": "chunk"})
-    assert base != program_cache.program_key({"program": "chunk", "config": {"a": 2}})
-    assert base != program_cache.program_key({"program": "warmup", "config": {"a": 1}})
+    def key(parts):
+        return program_cache.program_key(parts, program_cache.common())
+
+    base = key({"program": "chunk", "config": {"a": 1}})
+    assert base == key({"config": {"a": 1}, "program": "chunk"})
+    assert base != key({"program": "chunk", "config": {"a": 2}})
+    assert base != key({"program": "warmup", "config": {"a": 1}})
+    monkeypatch.setattr(program_cache, "_SOURCE_AT_IMPORT", "edited")
     monkeypatch.setattr(program_cache, "source_digest", lambda: "edited")
-    assert base != program_cache.program_key({"program": "chunk", "config": {"a": 1}})
+    assert base != key({"program": "chunk", "config": {"a": 1}})
     monkeypatch.undo()
     monkeypatch.setattr(program_cache, "_version", lambda name: "9.9" if name == "jax" else "1")
-    assert base != program_cache.program_key({"program": "chunk", "config": {"a": 1}})
+    assert base != key({"program": "chunk", "config": {"a": 1}})
+    monkeypatch.undo()
+    monkeypatch.setattr(program_cache, "source_digest", lambda: "edited since import")
+    assert program_cache.common() is None  # an edit since import: no key, the cache is not used
 
 
 def test_the_commands_keep_programs_beside_the_compilation_cache_and_the_switch_turns_both_off(
