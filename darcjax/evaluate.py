@@ -35,7 +35,7 @@ import jax
 import numpy as np
 import yaml
 
-from darcjax import cli, compile_cache, memory
+from darcjax import cli, compile_cache, memory, program_cache
 from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.env.families import HELDOUT_SUITE
 from darcjax.evaluation import (
@@ -114,11 +114,12 @@ def _evaluate_loaded(
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
     key = Recent.key(cfg, seeds, extra=tuple(sorted((perturb or {}).items())))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     if (built := EVALUATORS.get(key)) is None:
         ev = make_evaluator(cfg, perturb)
-        built = EVALUATORS.put(key, (ev, over_seeds(ev.evaluate)))
+        fn = _evaluation_program(cfg, seeds, perturb, over_seeds(ev.evaluate), agent_state, keys)
+        built = EVALUATORS.put(key, (ev, fn))
     ev, fn = built
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     need = memory.evaluation_need(ev.eval_env, fn, agent_state, keys, envs, episodes)
     memory.check(need, "lower --episodes (or evaluate in several commands)")
     rounds = -(-episodes // envs)
@@ -155,6 +156,22 @@ def _evaluate_loaded(
         per_seed=summarize_per_seed(out),
     )
     return summary, out, cfg, ev.eval_env
+
+
+def _evaluation_program(
+    cfg: Config, seeds: int, perturb: Mapping[str, Any] | None, fn: Any, agent_state: Any, keys: jax.Array
+) -> Any:
+    """``fn`` (the jitted seed-vmapped evaluation) as an executable read from the program cache
+    (:mod:`darcjax.program_cache`) when it is on and the host has one device, so a repeated command traces
+    nothing; else ``fn`` itself (traced and compiled at its first call)."""
+    kept = program_cache.folder() if jax.device_count() == 1 else None
+    shared = program_cache.common() if kept is not None else None
+    if shared is None:
+        return fn
+    parts = {"config": cfg.to_dict(), "seeds": seeds, "perturb": sorted((perturb or {}).items())}
+    return program_cache.compile_program(
+        kept, "evaluation", fn, (agent_state, keys, np.int32(0)), parts, shared
+    )
 
 
 def evaluate_suite(

@@ -93,8 +93,10 @@ def _evaluation(
     reset = jax.vmap(jax.vmap(eval_env.reset))
     env_keys = jax.ShapeDtypeStruct((seeds, envs, *keys.shape[1:]), keys.dtype)
     states = tree_bytes(jax.eval_shape(reset, env_keys))
-    # The evaluation takes (agent, keys, first episode index); see darcjax.train.evaluate_agent.
-    outcomes = tree_bytes(jax.eval_shape(evaluate_fn, agent, keys, np.int32(0)))
+    # The evaluation takes (agent, keys, first episode index); see darcjax.train.evaluate_agent. A compiled
+    # program knows its outputs' shapes (tracing the evaluation again to learn them costs seconds).
+    info = getattr(evaluate_fn, "out_info", None)
+    outcomes = tree_bytes(info if info is not None else jax.eval_shape(evaluate_fn, agent, keys, np.int32(0)))
     rounds = math.ceil(episodes / envs)
     device = {
         f"evaluation environments ({envs:,} per seed)": states,

@@ -2,6 +2,7 @@
 tracing, trains exactly as a run without them, and a damaged or foreign file is traced again."""
 
 import csv
+import json
 from pathlib import Path
 
 import jax
@@ -171,3 +172,33 @@ def test_the_commands_keep_programs_beside_the_compilation_cache_and_the_switch_
         jax.config.update("jax_compilation_cache_dir", jax_dir)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", sizes[0])
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", sizes[1])
+
+
+def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_finished):
+    from darcjax import evaluate, memory
+
+    folder, traced = kept
+    program_cache.use(None)
+    evaluate.EVALUATORS.clear()
+    plain, _, _ = evaluate.evaluate_run(tiny_finished, episodes=12, log=lambda *_: None)
+    program_cache.use(folder)
+    runs = []
+    for _ in range(2):
+        evaluate.EVALUATORS.clear()  # as a new command would: the program built again, from the folder
+        del traced[:]
+        runs.append(evaluate.evaluate_run(tiny_finished, episodes=12, log=lambda *_: None)[0])
+        runs[-1]["traced"] = len(traced)
+    assert [r.pop("traced") for r in runs] == [1, 0]  # written by the first, read back by the second
+    assert len(list(folder.glob("evaluation-*"))) == 1
+    same = [json.dumps(r, sort_keys=True) for r in (*runs, plain)]  # as text: NaN equals NaN
+    assert same[0] == same[1] == same[2] and np.isfinite(plain["mean_return"])
+    # the memory check reads the program's output shapes: the same bytes as tracing the evaluation
+    cfg, seeds, agent, _, _ = evaluate.load_checkpoint(tiny_finished, log=lambda *_: None)
+    ((ev, program),) = evaluate.EVALUATORS._built.values()
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    envs = ev.config.train.eval_envs
+    assert isinstance(program, program_cache.FlatProgram)
+    assert memory.evaluation_need(ev.eval_env, program, agent, keys, envs, 12) == memory.evaluation_need(
+        ev.eval_env, evaluate.over_seeds(ev.evaluate), agent, keys, envs, 12
+    )
+    evaluate.EVALUATORS.clear()
