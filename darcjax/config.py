@@ -358,6 +358,14 @@ class AgentConfig(_Section):
     activation: Literal["relu", "tanh", "elu", "gelu", "silu"] = "relu"
     actor_lr: Positive = 1e-4
     critic_lr: Positive = 1e-3
+    lr_decay_updates: Annotated[int, Field(ge=0)] = 0
+    """0 (default, the paper's): constant learning rates. N > 0: each network's learning rate falls linearly
+    from ``actor_lr`` / ``critic_lr`` to ``lr_final_fraction`` of it over that network's first N optimiser
+    steps (a DARC cross update is one step of each network), and stays there: a run's last evaluations then
+    come from a policy that has stopped moving. A run of ``train.total_env_steps`` takes
+    ``total_env_steps / env.num_envs * train.updates_per_iteration`` updates."""
+    lr_final_fraction: Fraction = 0.0
+    """The learning rates after ``lr_decay_updates`` steps, as a fraction of their start."""
     tau: Annotated[float, Field(gt=0, le=1)] = 0.001
     gamma: Annotated[float, Field(ge=0, lt=1)] = 0.99
     critic_regularization: NonNegative = 0.01

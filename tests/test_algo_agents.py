@@ -235,3 +235,34 @@ def test_bfloat16_compute_follows_float32_and_keeps_float32_state(algo):
     new, metrics = jax.jit(b16.update)(state, batch_for(b16, jax.random.key(3)), jax.random.key(4))
     assert all(x.dtype == jnp.float32 for x in jax.tree.leaves(new.actors + new.critics))
     assert all(bool(jnp.isfinite(v)) for v in metrics.values())
+
+
+@pytest.mark.parametrize("final", [0.0, 0.25])
+def test_a_decaying_learning_rate_moves_adam_by_the_linear_schedule(final):
+    # Constant gradients: Adam's bias-corrected step is lr_k * g / (|g| + eps), so after k steps a parameter
+    # has moved by -sum(lr_j) * g / (|g| + eps), with lr_j = lr * (1 - (1 - final) * j / N) for j < N and
+    # lr * final after.
+    from darcjax.algo.common import optimisers
+
+    n, lr, g = 4, 0.1, np.array([0.5, -2.0], np.float32)
+    cfg = AgentConfig(**SMALL, actor_lr=lr, critic_lr=10 * lr, lr_decay_updates=n, lr_final_fraction=final)
+    for opt, base in zip(optimisers(cfg), (lr, 10 * lr), strict=True):
+        params = {"w": jnp.zeros(2)}
+        state = opt.init(params)
+        for _ in range(7):
+            updates, state = opt.update({"w": jnp.asarray(g)}, state, params)
+            params = {"w": params["w"] + updates["w"]}
+        rates = [base * (1 - (1 - final) * j / n) if j < n else base * final for j in range(7)]
+        np.testing.assert_allclose(params["w"], -sum(rates) * g / (np.abs(g) + 1e-8), rtol=1e-5)
+
+
+def test_the_constant_learning_rate_keeps_the_optimiser_state_of_earlier_runs():
+    import optax
+
+    from darcjax.algo.common import optimisers
+
+    params = {"w": jnp.zeros(2)}
+    actor, _ = optimisers(AgentConfig(**SMALL))
+    assert jax.tree.structure(actor.init(params)) == jax.tree.structure(optax.adam(1e-4).init(params))
+    decaying, _ = optimisers(AgentConfig(**SMALL, lr_decay_updates=10))
+    assert jax.tree.structure(decaying.init(params)) != jax.tree.structure(optax.adam(1e-4).init(params))

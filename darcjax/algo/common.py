@@ -98,8 +98,15 @@ class Networks:
 
 
 def optimisers(cfg: AgentConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
-    """(actor, critic) Adam optimisers; each network gets its own state of the matching one."""
-    return optax.adam(cfg.actor_lr), optax.adam(cfg.critic_lr)
+    """(actor, critic) Adam optimisers; each network gets its own state of the matching one. With
+    ``cfg.lr_decay_updates`` > 0 the step size follows a linear schedule (its state then counts the steps)."""
+
+    def rate(lr: float) -> float | optax.Schedule:
+        if cfg.lr_decay_updates == 0:
+            return lr  # a float keeps the optimiser state of runs saved before the schedule existed
+        return optax.linear_schedule(lr, lr * cfg.lr_final_fraction, cfg.lr_decay_updates)
+
+    return optax.adam(rate(cfg.actor_lr)), optax.adam(rate(cfg.critic_lr))
 
 
 def init_state(nets: Networks, cfg: AgentConfig, key: jax.Array, n_actors: int, n_critics: int) -> AgentState:
