@@ -25,11 +25,19 @@ def soft_value(
 
     a'_i = clip(pi'_i(s') + eps, -1, 1) with the SAME eps (batch, action_size) for both target actors.
     """
-    m = []
-    for actor in state.target_actors:
-        a = common.smoothed_target_action(nets, actor, next_obs, eps)
-        m.append(jnp.minimum(*(nets.q(c, next_obs, a) for c in state.target_critics)))
-    return nu * jnp.minimum(m[0], m[1]) + (1.0 - nu) * jnp.maximum(m[0], m[1])
+    # Both target actors in one batched pass, then both target critics on both actions in another: two
+    # programs of batched matrix products instead of six of plain ones (fewer kernels, a smaller program).
+    actors, critics = _stacked(state.target_actors), _stacked(state.target_critics)
+    a = jax.vmap(lambda p: common.smoothed_target_action(nets, p, next_obs, eps))(actors)
+    # q[k, i] = Q'_k(s', a'_i); the critics' state layer sees s' alone, so vmap computes it once per critic.
+    q = jax.vmap(lambda c: jax.vmap(lambda ai: nets.q(c, next_obs, ai))(a))(critics)
+    m = jnp.min(q, axis=0)
+    return nu * jnp.min(m, axis=0) + (1.0 - nu) * jnp.max(m, axis=0)
+
+
+def _stacked(params: tuple) -> common.Params:
+    """The networks of a tuple as one pytree with a leading axis of their count."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *params)
 
 
 def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | None = None) -> Agent:
