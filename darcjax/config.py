@@ -360,12 +360,14 @@ class AgentConfig(_Section):
     critic_lr: Positive = 1e-3
     lr_decay_updates: Annotated[int, Field(ge=0)] = 0
     """0 (default, the paper's): constant learning rates. N > 0: each network's learning rate falls linearly
-    from ``actor_lr`` / ``critic_lr`` to ``lr_final_fraction`` of it over that network's first N optimiser
-    steps (a DARC cross update is one step of each network), and stays there: a run's last evaluations then
-    come from a policy that has stopped moving. A run of ``train.total_env_steps`` takes
-    ``total_env_steps / env.num_envs * train.updates_per_iteration`` updates."""
+    from ``actor_lr`` / ``critic_lr`` to ``lr_final_fraction`` of it over that network's own first N optimiser
+    steps, and stays there: a run's last evaluations then come from a policy that has stopped moving. A run
+    makes ``total_env_steps / env.num_envs * train.updates_per_iteration`` updates; in one update each DARC
+    and DDPG network steps once, TD3's actor once every ``policy_delay`` updates (its critics once), and
+    DA-DDPG's one critic twice (its actors once). PPO (the ``ppo`` section) does not read it."""
     lr_final_fraction: Fraction = 0.0
-    """The learning rates after ``lr_decay_updates`` steps, as a fraction of their start."""
+    """The learning rates after ``lr_decay_updates`` steps, as a fraction of their start (only read when
+    ``lr_decay_updates`` > 0)."""
     tau: Annotated[float, Field(gt=0, le=1)] = 0.001
     gamma: Annotated[float, Field(ge=0, lt=1)] = 0.99
     critic_regularization: NonNegative = 0.01

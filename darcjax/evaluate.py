@@ -113,7 +113,8 @@ def _evaluate_loaded(
     arena = arena or cfg.train.eval_arena or cfg.env.arena
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
-    key = Recent.key(cfg, seeds, extra=tuple(sorted((perturb or {}).items())))
+    # As JSON text: a perturbation's value may be a list (wheel_speed_scale=[0.7, 1.0]), which is unhashable.
+    key = Recent.key(cfg, seeds, extra=(json.dumps(dict(perturb or {}), sort_keys=True),))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
     if (built := EVALUATORS.get(key)) is None:
         ev = make_evaluator(cfg, perturb)

@@ -14,10 +14,10 @@ jaxlib, mujoco, mujoco-mjx, flax, optax, chex, numpy, scipy), every JAX setting,
 kind and count. A file that does not load, or whose inputs are not the caller's, is traced and written
 again. darcjax's source is read when this module is imported and again when a run compiles (:func:`common`):
 if it changed in between (a file edited in a running notebook), the programs are traced afresh and nothing
-is read or written. Only programs on one device use it (:mod:`darcjax.programs` decides for a run's, :mod:`darcjax.evaluate`
-for its evaluation); the folder is on
-exactly when the compilation cache is (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off,
-``DARCJAX_PROGRAM_CACHE=0`` this one alone), and deleting it is always safe. Its files are pickles: like the
+is read or written. Only programs on one device use it (:mod:`darcjax.programs` decides for a run's,
+:mod:`darcjax.evaluate` for its evaluation); the folder is on exactly when the compilation cache is
+(``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off, ``DARCJAX_PROGRAM_CACHE=0`` this one
+alone), and deleting it is always safe. Its files are pickles: like the
 compilation cache's executables, they are trusted as the user's own.
 
 A program is exported as a function of its inputs' flat leaves: the pytree structures of its inputs and

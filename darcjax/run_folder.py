@@ -215,8 +215,13 @@ def load_checkpoint(
     run_dir = Path(run_dir)
     cfg, seeds = read_run(run_dir)
     agent = make_agent(cfg.agent, observation_size(cfg.env), 2)
-    # Shapes alone: orbax restores into them, and running the init eagerly costs seconds of dispatch.
-    template = jax.eval_shape(jax.vmap(agent.init), jax.random.split(jax.random.PRNGKey(0), seeds))
+    # Shapes alone (running the init eagerly costs seconds of dispatch), placed on the first local device so
+    # that orbax restores device arrays there, as a concrete template would have had it.
+    where = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    template = jax.tree.map(
+        lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=where),
+        jax.eval_shape(jax.vmap(agent.init), jax.random.split(jax.random.PRNGKey(0), seeds)),
+    )
     ck = Checkpoints(run_dir, cfg.train.keep_checkpoints, read_only=True)  # reading writes nothing
     try:
         step = None if which in ("best", "last") else int(which)

@@ -147,3 +147,12 @@ def test_an_unknown_perturbation_is_a_one_line_error(run_dir, capsys):
         evaluate_cli.main(["--run", str(run_dir), "--checkpoint", "last", "--perturb", "arena=maze"])
     assert e.value.code == 2
     assert "unknown perturbation 'arena'" in capsys.readouterr().err
+
+
+def test_a_range_of_wheel_speeds_evaluates_from_the_command_line(run_dir, tmp_path):
+    # the docstring's own example: a list value (unhashable) in the perturbation
+    out_json = tmp_path / "w.json"
+    args = ["--run", str(run_dir), "--episodes", "4", "--checkpoint", "last", "--json", str(out_json)]
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert evaluate_cli.main([*args, "--perturb", "wheel_speed_scale=[0.7, 1.0]"]) == 0
+    assert json.loads(out_json.read_text())["perturb"] == {"wheel_speed_scale": [0.7, 1.0]}

@@ -192,8 +192,20 @@ def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_fin
     assert len(list(folder.glob("evaluation-*"))) == 1
     same = [json.dumps(r, sort_keys=True) for r in (*runs, plain)]  # as text: NaN equals NaN
     assert same[0] == same[1] == same[2] and np.isfinite(plain["mean_return"])
+    # a perturbation is another program: traced and kept beside the first, and it scores otherwise
+    evaluate.EVALUATORS.clear()
+    del traced[:]
+    late, _, _ = evaluate.evaluate_run(
+        tiny_finished, episodes=12, log=lambda *_: None, perturb={"latency": 1}
+    )
+    assert len(traced) == 1 and len(list(folder.glob("evaluation-*"))) == 2
+    assert late["mean_return"] != plain["mean_return"]
     # the memory check reads the program's output shapes: the same bytes as tracing the evaluation
     cfg, seeds, agent, _, _ = evaluate.load_checkpoint(tiny_finished, log=lambda *_: None)
+    # restored into abstract shapes, still device arrays (what load_agent's callers get)
+    assert all(isinstance(x, jax.Array) for x in jax.tree.leaves(agent))
+    evaluate.EVALUATORS.clear()
+    evaluate.evaluate_run(tiny_finished, episodes=12, log=lambda *_: None)  # the unperturbed one, read back
     ((ev, program),) = evaluate.EVALUATORS._built.values()
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     envs = ev.config.train.eval_envs
