@@ -165,10 +165,10 @@ def _evaluation_program(
     """``fn`` (the jitted seed-vmapped evaluation) as an executable read from the program cache
     (:mod:`darcjax.program_cache`) when it is on and the host has one device, so a repeated command traces
     nothing; else ``fn`` itself (traced and compiled at its first call)."""
-    kept = program_cache.folder() if jax.device_count() == 1 else None
-    shared = program_cache.common() if kept is not None else None
-    if shared is None:
+    cache = program_cache.ready() if jax.device_count() == 1 else None
+    if cache is None:
         return fn
+    kept, shared = cache
     parts = {"config": cfg.to_dict(), "seeds": seeds, "perturb": sorted((perturb or {}).items())}
     return program_cache.compile_program(
         kept, "evaluation", fn, (agent_state, keys, np.int32(0)), parts, shared

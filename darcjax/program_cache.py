@@ -7,8 +7,9 @@ artifact instead, named by everything the program is built from, and runs it fro
 deserialises and lowers a thin call to it (a fraction of a second) and reads the executable back from the
 compilation cache.
 
-Everything a program is built from goes into its file name (:func:`program_key`): the caller's parts (the
-config without ``train.seed``, which only the programs' inputs carry, the demonstrations' bytes, the seeds),
+Everything a program is built from goes into its file name (:func:`program_key`): the caller's parts (for a
+run's programs the config without ``train.seed``, which only their inputs carry, the demonstrations' bytes
+and the seeds; for an evaluation the whole config, the seeds and the perturbation),
 the content of darcjax's source files, Python's and the tracing libraries' versions (jax and its plugins,
 jaxlib, mujoco, mujoco-mjx, flax, optax, chex, numpy, scipy), every JAX setting, and the device platform,
 kind and count. A file that does not load, or whose inputs are not the caller's, is traced and written
@@ -17,8 +18,8 @@ if it changed in between (a file edited in a running notebook), the programs are
 is read or written. Only programs on one device use it (:mod:`darcjax.programs` decides for a run's,
 :mod:`darcjax.evaluate` for its evaluation); the folder is on exactly when the compilation cache is
 (``--no-compile-cache`` and ``DARCJAX_COMPILE_CACHE=0`` turn both off, ``DARCJAX_PROGRAM_CACHE=0`` this one
-alone), and deleting it is always safe. Its files are pickles: like the
-compilation cache's executables, they are trusted as the user's own.
+alone), and deleting it is always safe. Its files are pickles: like the compilation cache's executables,
+they are trusted as the user's own.
 
 A program is exported as a function of its inputs' flat leaves: the pytree structures of its inputs and
 outputs (flax and optax containers, which :mod:`jax.export` does not serialise) are pickled beside it.
@@ -108,6 +109,14 @@ def common() -> dict | None:
         "flags": {k: str(v) for k, v in sorted(jax.config.values.items())},
         "device": [device.platform, device.device_kind, jax.device_count()],
     }
+
+
+def ready() -> tuple[Path, dict] | None:
+    """(the folder, :func:`common`) when the program cache is on and darcjax's source is as imported; else
+    None, and the caller compiles as it would without the cache."""
+    where = folder()
+    shared = common() if where is not None else None
+    return None if shared is None else (where, shared)
 
 
 def program_key(parts: Mapping[str, Any], shared: Mapping[str, Any]) -> str:
@@ -234,6 +243,7 @@ __all__ = [
     "compile_program",
     "folder",
     "program_key",
+    "ready",
     "source_digest",
     "use",
 ]

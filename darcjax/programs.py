@@ -128,9 +128,9 @@ def compile_programs(fns: Compiled, keys: jax.Array, seeds: int, identity: Any =
     if where is not None:
         state = jax.tree.map(lambda x, w: jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=w), state, where)
     eval_keys = jax.ShapeDtypeStruct(keys.shape, keys.dtype)
-    kept = program_cache.folder() if where is None and fns.trainer.mesh is None else None
-    shared = program_cache.common() if kept is not None else None
-    if kept is not None and shared is not None:
+    cache = program_cache.ready() if where is None and fns.trainer.mesh is None else None
+    if cache is not None:
+        kept, shared = cache
         # Everything but train.seed, which reaches the programs only through their key inputs (a test checks).
         config = fns.trainer.config.to_dict()
         config["train"].pop("seed")
