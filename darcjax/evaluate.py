@@ -28,7 +28,9 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Mapping
+from functools import partial
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import jax
@@ -116,13 +118,20 @@ def _evaluate_loaded(
     # As JSON text: a perturbation's value may be a list (wheel_speed_scale=[0.7, 1.0]), which is unhashable.
     key = Recent.key(cfg, seeds, extra=(json.dumps(dict(perturb or {}), sort_keys=True),))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
+
+    def fits(eval_env: Any, program: Any) -> None:  # program: jitted, or anything with out_info
+        need = memory.evaluation_need(eval_env, program, agent_state, keys, envs, episodes)
+        memory.check(need, "lower --episodes (or evaluate in several commands)")
+
+    # A program in EVALUATORS passed the check when built: its key holds the episodes and envs.
     if (built := EVALUATORS.get(key)) is None:
         ev = make_evaluator(cfg, perturb)
-        fn = _evaluation_program(cfg, seeds, perturb, over_seeds(ev.evaluate), agent_state, keys)
+        traced = over_seeds(ev.evaluate)
+        fn = _evaluation_program(cfg, seeds, perturb, traced, agent_state, keys, partial(fits, ev.eval_env))
+        if fn is traced:  # compiled at its first call: checked on a trace of it, before that call
+            fits(ev.eval_env, fn)
         built = EVALUATORS.put(key, (ev, fn))
     ev, fn = built
-    need = memory.evaluation_need(ev.eval_env, fn, agent_state, keys, envs, episodes)
-    memory.check(need, "lower --episodes (or evaluate in several commands)")
     rounds = -(-episodes // envs)
     bar = None
     if progress and rounds > 1:
@@ -160,18 +169,31 @@ def _evaluate_loaded(
 
 
 def _evaluation_program(
-    cfg: Config, seeds: int, perturb: Mapping[str, Any] | None, fn: Any, agent_state: Any, keys: jax.Array
+    cfg: Config,
+    seeds: int,
+    perturb: Mapping[str, Any] | None,
+    fn: Any,
+    agent_state: Any,
+    keys: jax.Array,
+    fits: Callable[[Any], None],
 ) -> Any:
     """``fn`` (the jitted seed-vmapped evaluation) as an executable read from the program cache
     (:mod:`darcjax.program_cache`) when it is on and the host has one device, so a repeated command traces
-    nothing; else ``fn`` itself (traced and compiled at its first call)."""
+    nothing; else ``fn`` itself (traced and compiled at its first call). ``fits(program)`` raises when the
+    episodes cannot fit in memory; with the cache it runs before the compile."""
     cache = program_cache.ready() if jax.device_count() == 1 else None
     if cache is None:
         return fn
     kept, shared = cache
     parts = {"config": cfg.to_dict(), "seeds": seeds, "perturb": sorted((perturb or {}).items())}
     return program_cache.compile_program(
-        kept, "evaluation", fn, (agent_state, keys, np.int32(0)), parts, shared
+        kept,
+        "evaluation",
+        fn,
+        (agent_state, keys, np.int32(0)),
+        parts,
+        shared,
+        check=lambda info: fits(SimpleNamespace(out_info=info)),
     )
 
 

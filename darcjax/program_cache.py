@@ -126,15 +126,18 @@ def program_key(parts: Mapping[str, Any], shared: Mapping[str, Any]) -> str:
     return hashlib.sha256(json.dumps(everything, sort_keys=True, default=str).encode()).hexdigest()[:32]
 
 
+def _shapes(out_tree: Any, avals: Any) -> Any:
+    """The pytree ``out_tree`` of ``jax.ShapeDtypeStruct`` for a program's flat output ``avals``."""
+    return jax.tree.unflatten(out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in avals])
+
+
 class FlatProgram:
     """An executable over flat leaves, called with the program's own pytrees: ``program(*args)`` returns what
     the traced function returned. ``out_info``: its outputs' pytree of ``jax.ShapeDtypeStruct``."""
 
     def __init__(self, executable: Any, in_tree: Any, out_tree: Any, out_avals: Any) -> None:
         self.executable, self.in_tree, self.out_tree = executable, in_tree, out_tree
-        self.out_info = jax.tree.unflatten(
-            out_tree, [jax.ShapeDtypeStruct(a.shape, a.dtype) for a in out_avals]
-        )
+        self.out_info = _shapes(out_tree, out_avals)
 
     def __call__(self, *args: Any) -> Any:
         leaves, tree = jax.tree.flatten(args)
@@ -212,27 +215,40 @@ def _save(path: Path, exp: export.Exported, in_tree: Any, out_tree: Any) -> None
 
 
 def compile_program(
-    where: Path, name: str, fn: Callable, args: tuple, parts: Mapping[str, Any], shared: Mapping[str, Any]
+    where: Path,
+    name: str,
+    fn: Callable,
+    args: tuple,
+    parts: Mapping[str, Any],
+    shared: Mapping[str, Any],
+    check: Callable[[Any], None] | None = None,
 ) -> FlatProgram | PlainProgram:
     """``fn`` (jitted) compiled for ``args`` (arrays or ``jax.ShapeDtypeStruct``), from the file of
     ``name``, ``parts`` and ``shared`` (:func:`common`) in ``where`` when it has one for these inputs, else
-    traced and written there."""
+    traced and written there. ``check``, if given, is called with the outputs' pytree of
+    ``jax.ShapeDtypeStruct`` before the compile: what it raises stops the call before XLA's minutes."""
+
     leaves, in_tree = jax.tree.flatten(args)
     path = where / f"{name}-{program_key({'program': name, **parts}, shared)}.jaxexport"
     loaded = _load(path, in_tree, leaves)
     if loaded is not None:
         try:
             exp, out_tree = loaded
-            return FlatProgram(jax.jit(exp.call).lower(*leaves).compile(), in_tree, out_tree, exp.out_avals)
+            lowered = jax.jit(exp.call).lower(*leaves)
         except Exception:  # noqa: BLE001 - a file that loads but does not lower: traced and written again
-            pass
-    try:
-        exp, out_tree = _export(fn, in_tree, leaves)
-        lowered = jax.jit(exp.call).lower(*leaves)
-    except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
-        plain = fn.lower(*args)
-        return PlainProgram(plain.compile(), plain.out_info)
-    _save(path, exp, in_tree, out_tree)
+            loaded = None
+    if loaded is None:
+        try:
+            exp, out_tree = _export(fn, in_tree, leaves)
+            lowered = jax.jit(exp.call).lower(*leaves)
+        except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
+            plain = fn.lower(*args)
+            if check is not None:
+                check(plain.out_info)
+            return PlainProgram(plain.compile(), plain.out_info)
+        _save(path, exp, in_tree, out_tree)
+    if check is not None:
+        check(_shapes(out_tree, exp.out_avals))
     return FlatProgram(lowered.compile(), in_tree, out_tree, exp.out_avals)
 
 

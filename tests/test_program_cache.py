@@ -214,3 +214,27 @@ def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_fin
         ev.eval_env, evaluate.over_seeds(ev.evaluate), agent, keys, envs, 12
     )
     evaluate.EVALUATORS.clear()
+
+
+def test_an_evaluation_too_large_for_memory_is_refused_before_its_compile(kept, tiny_finished, monkeypatch):
+    from darcjax import evaluate, memory
+    from darcjax.config import ConfigError
+
+    compiles = []
+    real = jax.stages.Lowered.compile
+    monkeypatch.setattr(
+        jax.stages.Lowered, "compile", lambda self, *a, **k: compiles.append(1) or real(self, *a, **k)
+    )
+    monkeypatch.setattr(memory, "host_memory", lambda: 1000)  # a machine of 1 kB: nothing fits
+    for _ in range(2):  # traced into an empty folder, then read back from it: refused both times, uncompiled
+        evaluate.EVALUATORS.clear()
+        with pytest.raises(ConfigError, match="lower --episodes"):
+            evaluate.evaluate_run(tiny_finished, episodes=12, log=lambda *_: None, perturb={"latency": 2})
+    assert compiles == [] and len(list(kept[0].glob("evaluation-*"))) >= 1
+    assert not evaluate.EVALUATORS._built  # nothing refused is kept for the next call
+    monkeypatch.undo()
+    late, _, _ = evaluate.evaluate_run(
+        tiny_finished, episodes=12, log=lambda *_: None, perturb={"latency": 2}
+    )
+    assert np.isfinite(late["mean_return"])
+    evaluate.EVALUATORS.clear()
