@@ -116,7 +116,8 @@ def _evaluate_loaded(
     envs = min(episodes, max(cfg.train.eval_envs, 1))
     cfg = cfg.replace(train={"eval_arena": arena, "eval_envs": envs, "eval_episodes": episodes})
     # As JSON text: a perturbation's value may be a list (wheel_speed_scale=[0.7, 1.0]), which is unhashable.
-    key = Recent.key(cfg, seeds, extra=(json.dumps(dict(perturb or {}), sort_keys=True),))
+    perturb_text = json.dumps(dict(perturb or {}), sort_keys=True)
+    key = Recent.key(cfg, seeds, extra=(perturb_text,))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
 
     def fits(eval_env: Any, program: Any) -> None:  # program: jitted, or anything with out_info
@@ -127,7 +128,9 @@ def _evaluate_loaded(
     if (built := EVALUATORS.get(key)) is None:
         ev = make_evaluator(cfg, perturb)
         traced = over_seeds(ev.evaluate)
-        fn = _evaluation_program(cfg, seeds, perturb, traced, agent_state, keys, partial(fits, ev.eval_env))
+        fn = _evaluation_program(
+            cfg, seeds, perturb_text, traced, agent_state, keys, partial(fits, ev.eval_env)
+        )
         if fn is traced:  # compiled at its first call: checked on a trace of it, before that call
             fits(ev.eval_env, fn)
         built = EVALUATORS.put(key, (ev, fn))
@@ -171,7 +174,7 @@ def _evaluate_loaded(
 def _evaluation_program(
     cfg: Config,
     seeds: int,
-    perturb: Mapping[str, Any] | None,
+    perturb_text: str,
     fn: Any,
     agent_state: Any,
     keys: jax.Array,
@@ -179,13 +182,14 @@ def _evaluation_program(
 ) -> Any:
     """``fn`` (the jitted seed-vmapped evaluation) as an executable read from the program cache
     (:mod:`darcjax.program_cache`) when it is on and the host has one device, so a repeated command traces
-    nothing; else ``fn`` itself (traced and compiled at its first call). ``fits(program)`` raises when the
-    episodes cannot fit in memory; with the cache it runs before the compile."""
+    nothing; else ``fn`` itself (traced and compiled at its first call). ``perturb_text``: the perturbation
+    as sorted JSON, part of the program's key. ``fits(program)`` raises when the episodes cannot fit in
+    memory; with the cache it runs before the compile."""
     cache = program_cache.ready() if jax.device_count() == 1 else None
     if cache is None:
         return fn
     kept, shared = cache
-    parts = {"config": cfg.to_dict(), "seeds": seeds, "perturb": sorted((perturb or {}).items())}
+    parts = {"config": cfg.to_dict(), "seeds": seeds, "perturb": perturb_text}
     return program_cache.compile_program(
         kept,
         "evaluation",
