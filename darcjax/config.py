@@ -377,6 +377,11 @@ class AgentConfig(_Section):
     target_noise: NonNegative = 0.2
     target_noise_clip: NonNegative = 0.5
     exploration_noise: NonNegative = 0.1
+    exploration_noise_max: NonNegative | None = None
+    """None (default, the paper's): every training environment explores with ``exploration_noise``. A value:
+    the noise's standard deviation differs per environment, spread evenly over the environments from
+    ``exploration_noise`` (the first) to this (the last), fixed for the run, so some environments explore
+    widely while others act close to the policy (off-policy agents; PPO does not read it)."""
     policy_delay: PositiveInt = 2
     """TD3 only: critic updates per actor update."""
     batch_size: PositiveInt = 256
@@ -393,6 +398,11 @@ class AgentConfig(_Section):
 
     @model_validator(mode="after")
     def _check(self) -> AgentConfig:
+        if self.exploration_noise_max is not None and self.exploration_noise_max < self.exploration_noise:
+            raise ValueError(
+                f"agent.exploration_noise_max {self.exploration_noise_max} is below agent.exploration_noise "
+                f"{self.exploration_noise}: the spread runs from the second to the first"
+            )
         if len(self.critic_hidden) < 2:
             raise ValueError(
                 f"agent.critic_hidden {list(self.critic_hidden)} needs at least two layers: the state "

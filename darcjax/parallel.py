@@ -65,6 +65,13 @@ def excellent_share(batch_size: int, mix_ratio: float, shards: int, axis_name: s
     return (want // shards + first.astype(jnp.int32)).astype(jnp.int32)
 
 
+def row_index(n_local: int, axis_name: str | None) -> jax.Array:
+    """int32 (n_local,): the indices, in the whole sharded axis, of this shard's ``n_local`` rows (a shard holds
+    a contiguous block: shard d has d * n_local ..); ``arange(n_local)`` with no axis (one device)."""
+    index = jnp.arange(n_local, dtype=jnp.int32)
+    return index if axis_name is None else index + jax.lax.axis_index(axis_name) * n_local
+
+
 def split_rows(tree: Any, shards: int, what: str) -> list[Any]:
     """``tree`` (leaves with one leading row axis n, NumPy or JAX) cut into ``shards`` contiguous parts of
     n / D rows; :class:`ConfigError` naming ``what`` when D does not divide n."""
@@ -121,6 +128,7 @@ __all__ = [
     "excellent_share",
     "local",
     "place",
+    "row_index",
     "shard_map",
     "shardings",
     "split_rows",

@@ -40,7 +40,7 @@ from flax import struct
 
 from darcjax import env as envlib
 from darcjax import parallel
-from darcjax.algo import Transition, make_agent, pools
+from darcjax.algo import Transition, common, make_agent, pools
 from darcjax.config import Config
 from darcjax.evaluation import (  # noqa: F401 - the evaluation env's names, importable from here as before
     PERTURBATIONS,
@@ -213,9 +213,14 @@ def make_trainer(
         agent_state, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, tc.updates_per_iteration))
         return agent_state, jax.tree.map(jnp.mean, metrics)
 
+    def exploration() -> jax.Array | None:
+        """This device's environments' exploration noise, (n_local, 1) (``agent.exploration_noise_max``);
+        None: ``agent.exploration_noise`` for all."""
+        return common.exploration_scales(config.agent, parallel.row_index(n_local, axis), n_envs)
+
     def iteration(state: TrainState, it: Any) -> tuple[TrainState, dict]:
         key, k_act, k_learn = jax.random.split(state.key, 3)
-        action = agent.act(state.agent, state.env.obs, k_act, True)  # act
+        action = agent.act(state.agent, state.env.obs, k_act, True, exploration())  # act
         state, nxt = env_step(state.replace(key=key), action)  # step, store
         p = jax.lax.cond(it % pc.repartition_every == 0, repartition, lambda q: q, state.pools)  # mix
         state = state.replace(pools=p)

@@ -189,6 +189,15 @@ def _threshold_after_warmup(shards: int) -> dict:
     }
 
 
+def _row_index(shards: int) -> list[int]:
+    """parallel.row_index of 3 rows per shard, gathered from ``shards`` devices in shard order."""
+    from darcjax import parallel
+
+    mesh = parallel.data_mesh(shards)
+    fn = parallel.shard_map(lambda: parallel.row_index(3, parallel.DATA_AXIS), mesh, (), parallel.SHARDED)
+    return [int(i) for i in jax.jit(fn)()]
+
+
 def _runs(out: Path) -> dict:
     """The tiny config over 4 devices: a whole run, and one stopped after 2 chunks then resumed."""
     from darcjax import config as cfglib
@@ -210,6 +219,7 @@ def main(out: Path) -> None:
     result = {"devices": jax.device_count()}
     result["updates"] = [split_update(a, 4, "devices") for a in DEVICE_ALGOS]
     result.update(_runs(out))
+    result["row_index"] = _row_index(4)
     result["warmup"] = _threshold_after_warmup(
         4
     )  # after the runs: their init and warm-up programs are cached

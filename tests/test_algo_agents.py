@@ -140,6 +140,36 @@ def test_exploration_noise_and_batched_obs(algo):
     np.testing.assert_allclose(traced, noisy, atol=1e-6)
 
 
+def test_per_environment_exploration_noise_is_spread_evenly_and_each_row_explores_with_its_own():
+    from darcjax.algo import common
+
+    cfg = AgentConfig(**SMALL, exploration_noise=0.1, exploration_noise_max=0.5)
+    scales = common.exploration_scales(cfg, jnp.arange(5), 5)
+    assert scales.shape == (5, 1)
+    np.testing.assert_allclose(np.asarray(scales)[:, 0], [0.1, 0.2, 0.3, 0.4, 0.5], rtol=1e-6)
+    np.testing.assert_allclose(
+        common.exploration_scales(cfg, jnp.arange(1), 1), [[0.1]]
+    )  # one env: the first
+    assert common.exploration_scales(AgentConfig(**SMALL), jnp.arange(5), 5) is None  # off by default
+    agent = make_agent(cfg, OBS, ACT)
+    state = agent.init(jax.random.key(0))
+    # one observation in 6,000 rows: rows 0-1999 without noise, 2000-3999 at 0.02, 4000-5999 at 0.04
+    obs = jnp.tile(jax.random.normal(jax.random.key(1), (1, OBS)), (6000, 1))
+    sigma = jnp.repeat(jnp.asarray([0.0, 0.02, 0.04]), 2000)[:, None]
+    greedy = np.asarray(agent.act(state, obs, jax.random.key(2)))
+    assert np.all(np.abs(greedy) < 0.8)  # far from the clip: the noise is N(0, sigma) as drawn
+    noisy = np.asarray(jax.jit(agent.act, static_argnums=3)(state, obs, jax.random.key(2), True, sigma))
+    diff = noisy - greedy
+    assert np.array_equal(noisy[:2000], greedy[:2000])
+    np.testing.assert_allclose(diff[2000:4000].std(), 0.02, rtol=0.05)
+    np.testing.assert_allclose(diff[4000:].std(), 0.04, rtol=0.05)
+    # an array equal to exploration_noise everywhere is the scalar default, bit for bit
+    full = jnp.full((6000, 1), cfg.exploration_noise)
+    assert np.array_equal(
+        agent.act(state, obs, jax.random.key(3), True, full), agent.act(state, obs, jax.random.key(3), True)
+    )
+
+
 @pytest.mark.parametrize("algo", ALGOS)
 def test_vmap_over_seeds_equals_separate_runs(algo):
     agent = agent_for(algo)

@@ -75,6 +75,10 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
         ),
         ("env.num_envs={a: 1}", r"env\.num_envs: Input should be a valid integer \(got \{'a': 1\}\)"),
         ("env.base_dynamics=rk4", r"env\.base_dynamics: Input should be 'mjx' or 'unicycle' \(got 'rk4'\)"),
+        (
+            "agent.exploration_noise_max=0.05",
+            r"agent\.exploration_noise_max 0\.05 is below agent\.exploration_noise 0\.1",
+        ),
     ],
 )
 def test_bad_values_name_field_value_and_allowed(override, pattern):

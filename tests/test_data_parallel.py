@@ -233,6 +233,12 @@ def test_on_four_devices_a_run_logs_as_one_device_does(four_devices, one_device_
 
 
 @pytest.mark.slow
+def test_on_four_devices_each_shard_knows_where_its_rows_sit_in_the_whole_axis(four_devices):
+    # per-environment exploration noise reads it: environment e explores as on one device
+    assert four_devices[1]["row_index"] == list(range(12))
+
+
+@pytest.mark.slow
 def test_on_four_devices_a_checkpoint_resumes_to_the_uninterrupted_run(four_devices):
     out, result = four_devices
     assert result["stopped_early"]

@@ -346,6 +346,16 @@ def test_multi_seed_equals_separate_runs(tmp_path, reference_run):
     )
 
 
+def test_per_environment_exploration_noise_reaches_the_training_actions(tmp_path, reference_run):
+    ref_dir, _ = reference_run
+    run(tiny("agent.exploration_noise_max=0.8"), tmp_path / "wide", progress=False, log=lambda *_: None)
+    wide, ref = _rows(tmp_path / "wide"), _rows(ref_dir)
+    assert len(wide) == len(ref)
+    # the warm-up's random steps are the same; the noisier training actions change the rewards after them
+    assert not np.allclose([r["reward_mean"] for r in wide], [r["reward_mean"] for r in ref])
+    assert all(np.isfinite(r["critic_loss"]) for r in wide)
+
+
 def _cli(args, env=None, **kw):
     return subprocess.run(
         [sys.executable, "-m", "darcjax.train", *args],

@@ -54,7 +54,8 @@ class Agent:
     """
 
     init: Callable[[jax.Array], AgentState]
-    act: Callable[[AgentState, jax.Array, jax.Array, bool], jax.Array]
+    act: Callable[..., jax.Array]
+    """``act(state, obs, key, explore=False, noise=None)``: see :func:`make_act`."""
     update: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, Metrics]]
     minibatches: int
     sample_noise: Callable[[jax.Array, Transition], jax.Array]
@@ -219,18 +220,24 @@ def actor_loss_fn(nets: Networks, critic_params: Params, obs: jax.Array) -> Call
     return loss
 
 
-def make_act(
-    nets: Networks, cfg: AgentConfig, judges: tuple[int, ...]
-) -> Callable[[AgentState, jax.Array, jax.Array, bool], jax.Array]:
+def make_act(nets: Networks, cfg: AgentConfig, judges: tuple[int, ...]) -> Callable[..., jax.Array]:
     """Acting rule shared by all agents.
 
     Actor ``i`` proposes a_i = pi_i(s) and critic ``judges[i]`` scores it; the highest score wins, ties go to
     the lower index (DARC: a_1 if Q_1(s, a_1) >= Q_2(s, a_2)). One actor: its action. ``explore`` adds
-    N(0, exploration_noise) and clips to [-1, 1]; a Python bool is resolved at trace time, a traced bool
-    works too (both branches are then computed). ``obs`` may have any leading axes: (..., obs_size).
+    N(0, sigma) and clips to [-1, 1], sigma = ``noise`` (an array broadcast against the action, e.g. one per
+    environment from :func:`exploration_scales`) or, when None, ``exploration_noise``; a Python bool is
+    resolved at trace time, a traced bool works too (both branches are then computed). ``obs`` may have any
+    leading axes: (..., obs_size).
     """
 
-    def act(state: AgentState, obs: jax.Array, key: jax.Array, explore: bool = False) -> jax.Array:
+    def act(
+        state: AgentState,
+        obs: jax.Array,
+        key: jax.Array,
+        explore: bool = False,
+        noise: jax.Array | None = None,
+    ) -> jax.Array:
         actions = [nets.pi(p, obs) for p in state.actors]
         action = actions[0]
         if len(actions) > 1:
@@ -242,10 +249,23 @@ def make_act(
                 best = jnp.where(better, score, best)
         if isinstance(explore, bool) and not explore:
             return action
-        noisy = jnp.clip(action + cfg.exploration_noise * jax.random.normal(key, action.shape), -1.0, 1.0)
+        sigma = cfg.exploration_noise if noise is None else noise
+        noisy = jnp.clip(action + sigma * jax.random.normal(key, action.shape), -1.0, 1.0)
         return noisy if isinstance(explore, bool) else jnp.where(explore, noisy, action)
 
     return act
+
+
+def exploration_scales(cfg: AgentConfig, index: jax.Array, count: int) -> jax.Array | None:
+    """Per-environment exploration noise (``agent.exploration_noise_max``): environment ``index`` (int array,
+    0 .. count - 1) of ``count`` explores with a standard deviation spread evenly from ``exploration_noise``
+    (index 0) to ``exploration_noise_max`` (the last); shape ``index.shape + (1,)``, to broadcast against the
+    action. None when the field is off: every environment uses ``exploration_noise``."""
+    if cfg.exploration_noise_max is None:
+        return None
+    lo, hi = cfg.exploration_noise, cfg.exploration_noise_max
+    frac = index.astype(jnp.float32) / max(count - 1, 1)
+    return (lo + (hi - lo) * frac)[..., None]
 
 
 def finish_agent(
