@@ -213,14 +213,17 @@ def make_trainer(
         agent_state, metrics = jax.lax.scan(one, state.agent, jax.random.split(key, tc.updates_per_iteration))
         return agent_state, jax.tree.map(jnp.mean, metrics)
 
-    def exploration() -> jax.Array | None:
-        """This device's environments' exploration noise, (n_local, 1) (``agent.exploration_noise_max``);
-        None: ``agent.exploration_noise`` for all."""
-        return common.exploration_scales(config.agent, parallel.row_index(n_local, axis), n_envs)
+    def explore(agent_state: Any, obs: jax.Array, key: jax.Array) -> jax.Array:
+        """The training actions: the acting rule with exploration noise, one standard deviation per
+        environment of this device when ``agent.exploration_noise_max`` is set."""
+        noise = common.exploration_scales(config.agent, parallel.row_index(n_local, axis), n_envs)
+        if noise is None:
+            return agent.act(agent_state, obs, key, True)
+        return agent.act(agent_state, obs, key, True, noise)
 
     def iteration(state: TrainState, it: Any) -> tuple[TrainState, dict]:
         key, k_act, k_learn = jax.random.split(state.key, 3)
-        action = agent.act(state.agent, state.env.obs, k_act, True, exploration())  # act
+        action = explore(state.agent, state.env.obs, k_act)  # act
         state, nxt = env_step(state.replace(key=key), action)  # step, store
         p = jax.lax.cond(it % pc.repartition_every == 0, repartition, lambda q: q, state.pools)  # mix
         state = state.replace(pools=p)
