@@ -401,7 +401,7 @@ class AgentConfig(_Section):
         if self.exploration_noise_max is not None and self.exploration_noise_max < self.exploration_noise:
             raise ValueError(
                 f"agent.exploration_noise_max {self.exploration_noise_max} is below agent.exploration_noise "
-                f"{self.exploration_noise}: the spread runs from the second to the first"
+                f"{self.exploration_noise}; it must be at least that (the first environment's noise)"
             )
         if len(self.critic_hidden) < 2:
             raise ValueError(

@@ -228,6 +228,10 @@ def compile_program(
     traced and written there. ``check``, if given, is called with the outputs' pytree of
     ``jax.ShapeDtypeStruct`` before the compile: what it raises stops the call before XLA's minutes."""
 
+    def checked(info: Any) -> None:
+        if check is not None:
+            check(info)
+
     leaves, in_tree = jax.tree.flatten(args)
     path = where / f"{name}-{program_key({'program': name, **parts}, shared)}.jaxexport"
     loaded = _load(path, in_tree, leaves)
@@ -235,20 +239,26 @@ def compile_program(
         try:
             exp, out_tree = loaded
             lowered = jax.jit(exp.call).lower(*leaves)
-        except Exception:  # noqa: BLE001 - a file that loads but does not lower: traced and written again
+            info = _shapes(out_tree, exp.out_avals)
+        except Exception:  # noqa: BLE001 - a file that loads but does not lower or fit: traced and written again
             loaded = None
-    if loaded is None:
+    if loaded is not None:
+        checked(info)
         try:
-            exp, out_tree = _export(fn, in_tree, leaves)
-            lowered = jax.jit(exp.call).lower(*leaves)
-        except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
-            plain = fn.lower(*args)
-            if check is not None:
-                check(plain.out_info)
-            return PlainProgram(plain.compile(), plain.out_info)
-        _save(path, exp, in_tree, out_tree)
-    if check is not None:
-        check(_shapes(out_tree, exp.out_avals))
+            return FlatProgram(lowered.compile(), in_tree, out_tree, exp.out_avals)
+        except Exception:  # noqa: BLE001 - a file that lowers but does not compile: traced and written again
+            pass
+    try:
+        exp, out_tree = _export(fn, in_tree, leaves)
+        lowered = jax.jit(exp.call).lower(*leaves)
+    except Exception:  # noqa: BLE001 - what jax.export refuses (a custom call it cannot promise) runs as before
+        exp = None
+    if exp is None:
+        plain = fn.lower(*args)
+        checked(plain.out_info)
+        return PlainProgram(plain.compile(), plain.out_info)
+    _save(path, exp, in_tree, out_tree)
+    checked(_shapes(out_tree, exp.out_avals))
     return FlatProgram(lowered.compile(), in_tree, out_tree, exp.out_avals)
 
 

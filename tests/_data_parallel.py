@@ -189,13 +189,23 @@ def _threshold_after_warmup(shards: int) -> dict:
     }
 
 
-def _row_index(shards: int) -> list[int]:
-    """parallel.row_index of 3 rows per shard, gathered from ``shards`` devices in shard order."""
+def _row_index(shards: int) -> dict:
+    """parallel.row_index of 3 rows per shard, and the exploration noise the trainer gives those rows
+    (0.1 to 0.4 over 3 * ``shards`` environments), gathered from ``shards`` devices in shard order."""
     from darcjax import parallel
+    from darcjax.algo import common
+    from darcjax.config import AgentConfig
+
+    cfg = AgentConfig(exploration_noise=0.1, exploration_noise_max=0.4)
+    n = 3 * shards
+
+    def local() -> tuple:
+        index = parallel.row_index(3, parallel.DATA_AXIS)
+        return index, common.exploration_scales(cfg, index, n)
 
     mesh = parallel.data_mesh(shards)
-    fn = parallel.shard_map(lambda: parallel.row_index(3, parallel.DATA_AXIS), mesh, (), parallel.SHARDED)
-    return [int(i) for i in jax.jit(fn)()]
+    index, noise = jax.jit(parallel.shard_map(local, mesh, (), (parallel.SHARDED, parallel.SHARDED)))()
+    return {"index": [int(i) for i in index], "noise": [float(x) for x in np.asarray(noise)[:, 0]]}
 
 
 def _runs(out: Path) -> dict:

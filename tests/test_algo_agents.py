@@ -156,9 +156,10 @@ def test_per_environment_exploration_noise_is_spread_evenly_and_each_row_explore
     # one observation in 6,000 rows: rows 0-1999 without noise, 2000-3999 at 0.02, 4000-5999 at 0.04
     obs = jnp.tile(jax.random.normal(jax.random.key(1), (1, OBS)), (6000, 1))
     sigma = jnp.repeat(jnp.asarray([0.0, 0.02, 0.04]), 2000)[:, None]
-    greedy = np.asarray(agent.act(state, obs, jax.random.key(2)))
+    act = jax.jit(agent.act, static_argnums=3)
+    greedy = np.asarray(act(state, obs, jax.random.key(2), False))
     assert np.all(np.abs(greedy) < 0.8)  # far from the clip: the noise is N(0, sigma) as drawn
-    noisy = np.asarray(jax.jit(agent.act, static_argnums=3)(state, obs, jax.random.key(2), True, sigma))
+    noisy = np.asarray(act(state, obs, jax.random.key(2), True, sigma))
     diff = noisy - greedy
     assert np.array_equal(noisy[:2000], greedy[:2000])
     np.testing.assert_allclose(diff[2000:4000].std(), 0.02, rtol=0.05)
@@ -166,7 +167,7 @@ def test_per_environment_exploration_noise_is_spread_evenly_and_each_row_explore
     # an array equal to exploration_noise everywhere is the scalar default, bit for bit
     full = jnp.full((6000, 1), cfg.exploration_noise)
     assert np.array_equal(
-        agent.act(state, obs, jax.random.key(3), True, full), agent.act(state, obs, jax.random.key(3), True)
+        act(state, obs, jax.random.key(3), True, full), act(state, obs, jax.random.key(3), True)
     )
 
 

@@ -77,7 +77,7 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
         ("env.base_dynamics=rk4", r"env\.base_dynamics: Input should be 'mjx' or 'unicycle' \(got 'rk4'\)"),
         (
             "agent.exploration_noise_max=0.05",
-            r"agent\.exploration_noise_max 0\.05 is below agent\.exploration_noise 0\.1",
+            r"agent\.exploration_noise_max 0\.05 is below agent\.exploration_noise 0\.1; it must be at least",
         ),
     ],
 )

@@ -234,8 +234,10 @@ def test_on_four_devices_a_run_logs_as_one_device_does(four_devices, one_device_
 
 @pytest.mark.slow
 def test_on_four_devices_each_shard_knows_where_its_rows_sit_in_the_whole_axis(four_devices):
-    # per-environment exploration noise reads it: environment e explores as on one device
-    assert four_devices[1]["row_index"] == list(range(12))
+    got = four_devices[1]["row_index"]
+    assert got["index"] == list(range(12))
+    # so environment e explores as on one device: 0.1 + 0.3 e / 11 (agent.exploration_noise_max)
+    np.testing.assert_allclose(got["noise"], [0.1 + 0.3 * e / 11 for e in range(12)], rtol=1e-6)
 
 
 @pytest.mark.slow

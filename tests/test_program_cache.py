@@ -220,18 +220,35 @@ def test_an_evaluation_too_large_for_memory_is_refused_before_its_compile(kept, 
     from darcjax import evaluate, memory
     from darcjax.config import ConfigError
 
+    folder, traced = kept
     compiles = []
     real = jax.stages.Lowered.compile
     monkeypatch.setattr(
         jax.stages.Lowered, "compile", lambda self, *a, **k: compiles.append(1) or real(self, *a, **k)
     )
     monkeypatch.setattr(memory, "host_memory", lambda: 1000)  # a machine of 1 kB: nothing fits
-    for _ in range(2):  # traced into an empty folder, then read back from it: refused both times, uncompiled
+
+    def refused() -> None:
         evaluate.EVALUATORS.clear()
         with pytest.raises(ConfigError, match="lower --episodes"):
             evaluate.evaluate_run(tiny_finished, episodes=12, log=lambda *_: None, perturb={"latency": 2})
-    assert compiles == [] and len(list(kept[0].glob("evaluation-*"))) >= 1
-    assert not evaluate.EVALUATORS._built  # nothing refused is kept for the next call
+        assert not evaluate.EVALUATORS._built  # nothing refused is kept for the next call
+
+    before = len(list(folder.glob("evaluation-*")))
+    del traced[:]
+    refused()  # traced into the folder, refused before its compile
+    refused()  # read back from the folder, refused again
+    assert traced == [1] and len(list(folder.glob("evaluation-*"))) == before + 1
+    monkeypatch.setattr(program_cache, "_export", lambda *a: 1 / 0)  # a program jax.export refuses ...
+    monkeypatch.setattr(program_cache, "_load", lambda *a: None)
+    refused()  # ... is checked before its compile too
+    before_off = program_cache.folder()
+    program_cache.use(None)  # and with the program cache off, on a trace before the first call
+    try:
+        refused()
+    finally:
+        program_cache.use(before_off)
+    assert compiles == []
     monkeypatch.undo()
     late, _, _ = evaluate.evaluate_run(
         tiny_finished, episodes=12, log=lambda *_: None, perturb={"latency": 2}

@@ -55,7 +55,8 @@ class Agent:
 
     init: Callable[[jax.Array], AgentState]
     act: Callable[..., jax.Array]
-    """``act(state, obs, key, explore=False, noise=None)``: see :func:`make_act`."""
+    """``act(state, obs, key, explore=False, noise=None)`` for the off-policy agents (:func:`make_act`);
+    PPO's ``act(state, obs, key, explore)`` takes no noise."""
     update: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, Metrics]]
     minibatches: int
     sample_noise: Callable[[jax.Array, Transition], jax.Array]
