@@ -28,7 +28,6 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Mapping
-from functools import partial
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
@@ -119,20 +118,18 @@ def _evaluate_loaded(
     perturb_text = json.dumps(dict(perturb or {}), sort_keys=True)
     key = Recent.key(cfg, seeds, extra=(perturb_text,))
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(12345), i))(np.arange(seeds))
-
-    def fits(eval_env: Any, program: Any) -> None:  # program: jitted, or anything with out_info
-        need = memory.evaluation_need(eval_env, program, agent_state, keys, envs, episodes)
-        memory.check(need, "lower --episodes (or evaluate in several commands)")
-
     # A program in EVALUATORS passed the check when built: its key holds the episodes and envs.
     if (built := EVALUATORS.get(key)) is None:
         ev = make_evaluator(cfg, perturb)
+
+        def fits(program: Any) -> None:  # program: jitted, or anything with out_info
+            need = memory.evaluation_need(ev.eval_env, program, agent_state, keys, envs, episodes)
+            memory.check(need, "lower --episodes (or evaluate in several commands)")
+
         traced = over_seeds(ev.evaluate)
-        fn = _evaluation_program(
-            cfg, seeds, perturb_text, traced, agent_state, keys, partial(fits, ev.eval_env)
-        )
+        fn = _evaluation_program(cfg, seeds, perturb_text, traced, agent_state, keys, fits)
         if fn is traced:  # compiled at its first call: checked on a trace of it, before that call
-            fits(ev.eval_env, fn)
+            fits(fn)
         built = EVALUATORS.put(key, (ev, fn))
     ev, fn = built
     rounds = -(-episodes // envs)
