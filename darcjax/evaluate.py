@@ -29,7 +29,6 @@ import json
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import jax
@@ -122,14 +121,15 @@ def _evaluate_loaded(
     if (built := EVALUATORS.get(key)) is None:
         ev = make_evaluator(cfg, perturb)
 
-        def fits(program: Any) -> None:  # program: jitted, or anything with out_info
-            need = memory.evaluation_need(ev.eval_env, program, agent_state, keys, envs, episodes)
+        traced = over_seeds(ev.evaluate)
+
+        def fits(out_info: Any = None) -> None:  # out_info: a round's output shapes, if already known
+            need = memory.evaluation_need(ev.eval_env, traced, agent_state, keys, envs, episodes, out_info)
             memory.check(need, "lower --episodes (or evaluate in several commands)")
 
-        traced = over_seeds(ev.evaluate)
         fn = _evaluation_program(cfg, seeds, perturb_text, traced, agent_state, keys, fits)
         if fn is traced:  # compiled at its first call: checked on a trace of it, before that call
-            fits(fn)
+            fits()
         built = EVALUATORS.put(key, (ev, fn))
     ev, fn = built
     rounds = -(-episodes // envs)
@@ -180,8 +180,8 @@ def _evaluation_program(
     """``fn`` (the jitted seed-vmapped evaluation) as an executable read from the program cache
     (:mod:`darcjax.program_cache`) when it is on and the host has one device, so a repeated command traces
     nothing; else ``fn`` itself (traced and compiled at its first call). ``perturb_text``: the perturbation
-    as sorted JSON, part of the program's key. ``fits(program)`` raises when the episodes cannot fit in
-    memory; with the cache it runs before the compile."""
+    as sorted JSON, part of the program's key. ``fits(out_info)`` raises when the episodes cannot fit in
+    memory; with the cache it runs on the lowered program's output shapes, before the compile."""
     cache = program_cache.ready() if jax.device_count() == 1 else None
     if cache is None:
         return fn
@@ -194,7 +194,7 @@ def _evaluation_program(
         (agent_state, keys, np.int32(0)),
         parts,
         shared,
-        check=lambda info: fits(SimpleNamespace(out_info=info)),
+        check=fits,
     )
 
 

@@ -86,16 +86,23 @@ def check(need: Need, advice: str, devices: list[Any] | None = None, host: int |
 
 
 def _evaluation(
-    eval_env: Any, evaluate_fn: Callable, agent: Any, keys: jax.Array, envs: int, episodes: int
+    eval_env: Any,
+    evaluate_fn: Callable,
+    agent: Any,
+    keys: jax.Array,
+    envs: int,
+    episodes: int,
+    out_info: Any = None,
 ) -> tuple[dict[str, int], dict[str, int]]:
-    """(device, host) parts of an evaluation of ``episodes`` episodes per seed in rounds of ``envs``."""
+    """(device, host) parts of an evaluation of ``episodes`` episodes per seed in rounds of ``envs``;
+    ``out_info``: the outputs' shapes of a round, when known (else read from ``evaluate_fn``)."""
     seeds = keys.shape[0]
     reset = jax.vmap(jax.vmap(eval_env.reset))
     env_keys = jax.ShapeDtypeStruct((seeds, envs, *keys.shape[1:]), keys.dtype)
     states = tree_bytes(jax.eval_shape(reset, env_keys))
     # The evaluation takes (agent, keys, first episode index); see darcjax.train.evaluate_agent. A compiled
     # program knows its outputs' shapes (tracing the evaluation again to learn them costs seconds).
-    info = getattr(evaluate_fn, "out_info", None)
+    info = out_info if out_info is not None else getattr(evaluate_fn, "out_info", None)
     outcomes = tree_bytes(info if info is not None else jax.eval_shape(evaluate_fn, agent, keys, np.int32(0)))
     rounds = math.ceil(episodes / envs)
     device = {
@@ -120,11 +127,18 @@ def training_need(
 
 
 def evaluation_need(
-    eval_env: Any, evaluate_fn: Callable, agent: Any, keys: jax.Array, envs: int, episodes: int
+    eval_env: Any,
+    evaluate_fn: Callable,
+    agent: Any,
+    keys: jax.Array,
+    envs: int,
+    episodes: int,
+    out_info: Any = None,
 ) -> Need:
     """Lower bound of ``episodes`` episodes per seed in rounds of ``envs`` environments (``agent`` and
-    ``keys`` with a leading seed axis), the agent included."""
-    device, host = _evaluation(eval_env, evaluate_fn, agent, keys, envs, episodes)
+    ``keys`` with a leading seed axis), the agent included; ``out_info`` as in :func:`_evaluation` (a
+    program lowered but not yet compiled knows it)."""
+    device, host = _evaluation(eval_env, evaluate_fn, agent, keys, envs, episodes, out_info)
     return Need({"agent": tree_bytes(agent), **device}, host)
 
 
