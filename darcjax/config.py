@@ -382,6 +382,12 @@ class AgentConfig(_Section):
     the noise's standard deviation differs per environment, spread evenly over the environments from
     ``exploration_noise`` (the first) to this (the last), fixed for the run, so some environments explore
     widely while others act close to the policy (off-policy agents; PPO does not read it)."""
+    action_penalty: NonNegative = 0.0
+    """c: the actor's loss becomes -mean Q(s, pi(s)) + c * mean(|pi(s)|^2), the squared action in [-1, 1]^2
+    (off-policy agents). 0 (default, the paper's): none. With 1,024 and more environments the actors of
+    ``corridor_3m`` were measured to run into a corner of the action square early and stay there (tanh
+    saturated, so the policy gradient vanishes: the robot circles on the spot); a penalty keeps the tanh
+    head off its bounds while Q is still small next to it (docs/results.md)."""
     policy_delay: PositiveInt = 2
     """TD3 only: critic updates per actor update."""
     batch_size: PositiveInt = 256

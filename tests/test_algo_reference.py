@@ -119,13 +119,21 @@ def polyak(target, online, tau):
     ]
 
 
-def actor_update(actor, critic, s, act, opt):
-    """-mean Q(s, pi(s)): gradient through the critic into the action, then into the actor."""
+def actor_loss(actor, critic, s, act, c=0.0):
+    """-mean Q(s, pi(s)) + c * mean(|pi(s)|^2), without a step."""
+    a = actor_fwd(actor, s, act)[0]
+    return -critic_fwd(critic, s, a, act)[0].mean() + c * np.mean(np.sum(a**2, axis=1))
+
+
+def actor_update(actor, critic, s, act, opt, c=0.0):
+    """-mean Q(s, pi(s)) + c * mean(|pi(s)|^2): gradient through the critic into the action, plus the
+    penalty's own 2 c a / batch, then into the actor."""
     a, a_cache = actor_fwd(actor, s, act)
     q, c_cache = critic_fwd(critic, s, a, act)
     _, d_a = critic_bwd(critic, c_cache, -np.ones_like(q) / len(q), act)
+    d_a = d_a + 2.0 * c * a / len(q)
     grads, _ = actor_bwd(actor, a_cache, d_a, act)
-    return opt.step(actor, grads), -q.mean(), grads
+    return opt.step(actor, grads), actor_loss(actor, critic, s, act, c), grads
 
 
 def mse_critic_update(critic, s, a, y, act, opt, other=None, lam=0.0):
@@ -177,7 +185,9 @@ def np_darc(st: NpState, mb, noise, cfg):
         st.critics[i], c_loss, c_grads = mse_critic_update(
             st.critics[i], s, a, y, act, st.c_opt[i], other=q_j, lam=cfg.critic_regularization
         )
-        st.actors[i], a_loss, a_grads = actor_update(st.actors[i], st.critics[i], s, act, st.a_opt[i])
+        st.actors[i], a_loss, a_grads = actor_update(
+            st.actors[i], st.critics[i], s, act, st.a_opt[i], cfg.action_penalty
+        )
         st.t_actors[i] = polyak(st.t_actors[i], st.actors[i], cfg.tau)
         st.t_critics[i] = polyak(st.t_critics[i], st.critics[i], cfg.tau)
         out.append(
@@ -207,12 +217,13 @@ def np_td3(st: NpState, mb, noise, cfg):
         c_grads.append(g)
     stepped = st.step % cfg.policy_delay == 0
     if stepped:
-        st.actors[0], a_loss, a_grads = actor_update(st.actors[0], st.critics[0], s, act, st.a_opt[0])
+        st.actors[0], a_loss, a_grads = actor_update(
+            st.actors[0], st.critics[0], s, act, st.a_opt[0], cfg.action_penalty
+        )
         st.t_actors[0] = polyak(st.t_actors[0], st.actors[0], cfg.tau)
         st.t_critics = [polyak(t, c, cfg.tau) for t, c in zip(st.t_critics, st.critics, strict=True)]
     else:
-        q = critic_fwd(st.critics[0], s, actor_fwd(st.actors[0], s, act)[0], act)[0]
-        a_loss, a_grads = -q.mean(), None
+        a_loss, a_grads = actor_loss(st.actors[0], st.critics[0], s, act, cfg.action_penalty), None
     return {
         "y": y,
         "critic_loss": losses,
@@ -231,7 +242,9 @@ def np_ddpg(st: NpState, mb, noise, cfg):
         + cfg.gamma * (1 - d) * critic_fwd(st.t_critics[0], s2, actor_fwd(st.t_actors[0], s2, act)[0], act)[0]
     )
     st.critics[0], c_loss, c_grads = mse_critic_update(st.critics[0], s, a, y, act, st.c_opt[0])
-    st.actors[0], a_loss, a_grads = actor_update(st.actors[0], st.critics[0], s, act, st.a_opt[0])
+    st.actors[0], a_loss, a_grads = actor_update(
+        st.actors[0], st.critics[0], s, act, st.a_opt[0], cfg.action_penalty
+    )
     st.t_actors[0] = polyak(st.t_actors[0], st.actors[0], cfg.tau)
     st.t_critics[0] = polyak(st.t_critics[0], st.critics[0], cfg.tau)
     st.step += 1
@@ -254,7 +267,9 @@ def np_da_ddpg(st: NpState, mb, noise, cfg):
         ]
         y = r + cfg.gamma * (1 - d) * np.minimum(*qs)
         st.critics[0], c_loss, c_grads = mse_critic_update(st.critics[0], s, a, y, act, st.c_opt[0])
-        st.actors[i], a_loss, a_grads = actor_update(st.actors[i], st.critics[0], s, act, st.a_opt[i])
+        st.actors[i], a_loss, a_grads = actor_update(
+            st.actors[i], st.critics[0], s, act, st.a_opt[i], cfg.action_penalty
+        )
         st.t_actors[i] = polyak(st.t_actors[i], st.actors[i], cfg.tau)
         st.t_critics[0] = polyak(st.t_critics[0], st.critics[0], cfg.tau)
         out.append(
@@ -276,8 +291,9 @@ NP_UPDATE = {"darc": np_darc, "td3": np_td3, "ddpg": np_ddpg, "da_ddpg": np_da_d
 # ---------------------------------------------------------------- helpers
 
 
-def make_cfg(algo, activation):
+def make_cfg(algo, activation, action_penalty=0.0):
     return AgentConfig(
+        action_penalty=action_penalty,
         algo=algo,
         actor_hidden=(8, 6),
         critic_hidden=(8, 6, 5),
@@ -368,10 +384,10 @@ def snapshot(st: NpState):
     }
 
 
-def perturbed_start(algo, activation):
+def perturbed_start(algo, activation, action_penalty=0.0):
     """(config, agent, initial state) with the targets moved off the online networks (they start equal), so
     that the soft update is visible and a target/online mix-up would show."""
-    cfg = make_cfg(algo, activation)
+    cfg = make_cfg(algo, activation, action_penalty)
     agent = make_agent(cfg, OBS, ACT)
     state = agent.init(jax.random.key(0))
     state = state.replace(
@@ -381,8 +397,8 @@ def perturbed_start(algo, activation):
     return cfg, agent, state
 
 
-def run_both(algo, activation, updates):
-    cfg, agent, state = perturbed_start(algo, activation)
+def run_both(algo, activation, updates, action_penalty=0.0):
+    cfg, agent, state = perturbed_start(algo, activation, action_penalty)
     st = NpState(state, cfg)
     step = jax.jit(agent.update_with_noise)
     traces = []
@@ -438,6 +454,36 @@ def test_da_ddpg_matches_numpy():
     for u, (jt, nt, _) in enumerate(run_both("da_ddpg", "relu", updates=2)):
         for i in (0, 1):
             compare_half({k: v[i] for k, v in jt.items()}, nt[i], f"da_ddpg update {u} half {i}")
+
+
+@pytest.mark.parametrize("algo", ["darc", "td3", "ddpg", "da_ddpg"])
+def test_action_penalty_matches_numpy(algo):
+    """agent.action_penalty adds c * mean(|pi(s)|^2) to every actor's loss; large enough here (against Q's
+    scale in these random batches) that a missing or misplaced term moves the actor steps past tolerance."""
+    traces = run_both(algo, "tanh", updates=3 if algo == "td3" else 2, action_penalty=0.7)
+    for u, (jt, nt, _) in enumerate(traces):
+        halves = (
+            [({k: v[i] for k, v in jt.items()}, nt[i]) for i in (0, 1)]
+            if isinstance(nt, list)
+            else [(jt, nt)]
+        )
+        for h, (j, n) in enumerate(halves):
+            np.testing.assert_allclose(
+                j["actor_loss"], n["actor_loss"], rtol=RTOL, atol=ATOL, err_msg=f"{algo} {u}/{h}"
+            )
+            if n.get("stepped", True):
+                close(j["actor_grads"], n["actor_grads"], f"{algo} update {u} half {h} actor grads")
+
+
+def test_action_penalty_changes_the_actor_step():
+    """The penalty is not a no-op: the same update with and without it moves the actor differently."""
+    outs = []
+    for c in (0.0, 0.7):
+        cfg, agent, state = perturbed_start("ddpg", "tanh", c)
+        batch = random_batch(jax.random.key(7), agent.minibatches)
+        new, _, _ = agent.update_with_noise(state, batch, agent.sample_noise(jax.random.key(8), batch))
+        outs.append(to_np(new.actors[0]))
+    assert max(np.abs(a[0] - b[0]).max() for a, b in zip(*outs, strict=True)) > 1e-3
 
 
 @pytest.mark.parametrize("algo", ["darc", "td3", "ddpg", "da_ddpg"])

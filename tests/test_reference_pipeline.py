@@ -338,3 +338,14 @@ def test_cli_refuses_other_algorithms(capsys):
         reftrain.parse_args(["--set", "agent.algo=td3"])
     assert e.value.code == 2
     assert "DARC only" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "field", ["agent.exploration_noise_max=0.4", "agent.lr_decay_updates=100", "agent.action_penalty=0.5"]
+)
+def test_cli_refuses_what_it_does_not_implement(capsys, field):
+    with pytest.raises(SystemExit) as e:
+        reftrain.parse_args(["--set", field])
+    assert e.value.code == 2
+    assert field.split("=")[0] in capsys.readouterr().err
+    reftrain.parse_args([])  # the shipped quick.yaml has none of them

@@ -212,11 +212,18 @@ def two_halves(
     return state.replace(step=state.step + 1), metrics, trace
 
 
-def actor_loss_fn(nets: Networks, critic_params: Params, obs: jax.Array) -> Callable[[Params], tuple]:
-    """Deterministic policy gradient loss -mean(Q(s, pi(s))) as a function of the actor's params."""
+def actor_loss_fn(
+    nets: Networks, critic_params: Params, obs: jax.Array, action_penalty: float = 0.0
+) -> Callable[[Params], tuple]:
+    """Deterministic policy gradient loss -mean(Q(s, pi(s))) [+ ``action_penalty`` * mean(|pi(s)|^2)] as a
+    function of the actor's params; ``obs`` (batch, obs_size)."""
 
     def loss(actor_params: Params) -> tuple[jax.Array, None]:
-        return -jnp.mean(nets.q(critic_params, obs, nets.pi(actor_params, obs))), None
+        action = nets.pi(actor_params, obs)
+        value = -jnp.mean(nets.q(critic_params, obs, action))
+        if action_penalty == 0.0:  # the paper's loss, exactly as before the field existed
+            return value, None
+        return value + action_penalty * jnp.mean(jnp.sum(action**2, axis=-1)), None
 
     return loss
 

@@ -67,7 +67,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
             actor_opt,
             state.actors[i],
             state.actor_opt[i],
-            common.actor_loss_fn(nets, critic, mb.obs),
+            common.actor_loss_fn(nets, critic, mb.obs, cfg.action_penalty),
             axis_name,
         )
         state = state.replace(

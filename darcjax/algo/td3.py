@@ -30,7 +30,8 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
         state: AgentState, batch: Transition, noise: jax.Array
     ) -> tuple[AgentState, Metrics, dict]:
         """noise: (1, batch_size, action_size). ``critic_loss`` is the mean of the two critics' MSEs;
-        ``actor_loss`` is -mean Q_1(s, pi(s)), evaluated (not stepped) on updates without an actor step."""
+        ``actor_loss`` is -mean Q_1(s, pi(s)) (plus the action penalty), evaluated (not stepped) on updates
+        without an actor step."""
         common.check_batch(batch, MINIBATCHES)
         mb = common.minibatch(batch, 0)
         step = state.step + 1
@@ -52,7 +53,7 @@ def make(cfg: AgentConfig, obs_size: int, action_size: int, axis_name: str | Non
             strict=True,
         )
         state = state.replace(critics=tuple(critics), critic_opt=tuple(c_opts), step=step)
-        actor_loss = common.actor_loss_fn(nets, state.critics[0], mb.obs)
+        actor_loss = common.actor_loss_fn(nets, state.critics[0], mb.obs, cfg.action_penalty)
 
         def delayed(state: AgentState) -> tuple[AgentState, jax.Array, common.Params]:
             actor, a_opt, a_loss, a_grads, _ = common.gradient_step(
