@@ -1,6 +1,6 @@
 """The policy shipped in ``darcjax/policies/general``: its files load in both runtimes and agree with each
-other and with darcjax's own acting rule, its config is the one its config file gives, and its README's
-table is its held-out JSON."""
+other and with darcjax's own acting rule, its config is the one ``configs/general.yaml`` gives with the run's
+host-memory override, and its README's table is its held-out JSON, of the checkpoint it was exported from."""
 
 import json
 import re
@@ -54,9 +54,10 @@ def test_the_shipped_weights_act_as_darcjax_acts():
     np.testing.assert_allclose(got, want, atol=1e-5)
 
 
-def test_its_config_is_what_configs_general_laptop_gives():
+def test_its_config_is_what_configs_general_gives_with_the_runs_memory_limit():
     shipped_cfg = cfglib.load(FOLDER / "config.yaml")
-    assert shipped_cfg == cfglib.load(ROOT / "configs" / "general_laptop.yaml")
+    # The run's one override: the host-memory guard for its three seeds' pools, which changes no learning.
+    assert shipped_cfg == cfglib.load(ROOT / "configs" / "general.yaml", ["pools.max_memory_gb=40"])
     spec = load_policy(FOLDER).spec
     assert spec.training["env"]["arena"] == "mix" and spec.training["env"]["lidar_beams"] == 24
     assert cfglib.from_dict(spec.training, source="policy.json").env == shipped_cfg.env
@@ -75,6 +76,12 @@ def test_its_readme_table_is_its_heldout_json():
             row[k] for k in ("success_rate", "collision_rate", "timeout_rate", "spl", "mean_path_length_m")
         ]
         np.testing.assert_allclose(cells, want, atol=0.0051)
+    # The table is of the checkpoint exported (the run's best: mid-run, not its last step), and that
+    # checkpoint is one of the evaluations of the training curve shipped beside it.
+    source = json.loads((FOLDER / "policy.json").read_text())["source"]
+    assert source["env_steps"] == table["env_steps"] and source["checkpoint"] == table["checkpoint"] == "best"
     metrics = (FOLDER / "metrics.csv").read_text().splitlines()
-    last = dict(zip(metrics[0].split(","), metrics[-1].split(","), strict=True))
-    assert int(float(last["env_steps"])) == table["env_steps"]
+    rows = [dict(zip(metrics[0].split(","), m.split(","), strict=True)) for m in metrics[1:]]
+    assert {r["seed"] for r in rows} == {str(source["seed"])}
+    evaluated = {int(float(r["env_steps"])) for r in rows if np.isfinite(float(r["eval_success_rate"]))}
+    assert table["env_steps"] in evaluated

@@ -6,7 +6,8 @@
 #   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
 # Sized for one GPU (pools ~5.3 GB). The batch size, updates per iteration, learning rates and run length
 # below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;
-# corridor_3m.yaml has 16), not measured: they are to be tuned on a GPU.
+# corridor_3m.yaml has 16), not measured: they are to be tuned on a GPU. As they are, 3 seeds took 157 s of
+# training on one H200, and seed 2 is the shipped `general` policy (darcjax/policies/general/README.md).
 base: corridor_3m.yaml
 env:
   arena: mix

@@ -1,7 +1,7 @@
 env:
   arena: mix
   robot: waffle
-  num_envs: 64
+  num_envs: 4096
   control_dt: 0.1
   substeps: 1
   max_steps: 1000
@@ -78,6 +78,8 @@ agent:
   activation: relu
   actor_lr: 0.0001
   critic_lr: 0.001
+  lr_decay_updates: 0
+  lr_final_fraction: 0.0
   tau: 0.005
   gamma: 0.99
   critic_regularization: 0.01
@@ -85,30 +87,31 @@ agent:
   target_noise: 0.2
   target_noise_clip: 0.5
   exploration_noise: 0.1
+  exploration_noise_max: null
   policy_delay: 2
-  batch_size: 256
+  batch_size: 1024
   compute_dtype: float32
 pools:
-  ordinary_capacity: 1020000
-  excellent_capacity: 200000
+  ordinary_capacity: 20200000
+  excellent_capacity: 2000000
   excellent_quantile: 0.1
   mix_ratio: 0.7
   repartition_every: 100
   demonstrations: null
   demonstrations_into: excellent
   pin_demonstrations: true
-  max_memory_gb: 16.0
+  max_memory_gb: 40.0
 train:
   seed: 0
-  total_env_steps: 1000000
-  warmup_transitions: 10240
-  updates_per_iteration: 2
+  total_env_steps: 20000000
+  warmup_transitions: 40960
+  updates_per_iteration: 16
   chunk_iterations: 25
-  eval_every: 51200
+  eval_every: 1024000
   eval_arena: heldout
-  eval_envs: 256
-  eval_episodes: 256
-  checkpoint_every: 204800
+  eval_envs: 1000
+  eval_episodes: 1000
+  checkpoint_every: 2048000
   keep_checkpoints: 3
   checkpoint_pools_max_mb: 2048.0
   data_parallel: 1
