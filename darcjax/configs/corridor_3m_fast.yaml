@@ -5,12 +5,17 @@
 # setting with 1,024 or more environments failed within 4-10M steps (stood still, or collided). On one H200
 # (3 seeds): 3.5x the faithful config's env steps/s, seed mean at 0.9 after 22.7 s against its 27.1 s,
 # each seed at 0.95 after 16-23 s; the seeds' last evaluations still swing by up to 18 points.
+# The action penalty below came after that sweep (docs/results.md, "The stand-still of the large arms").
 base: corridor_3m.yaml
 env:
   num_envs: 512
 agent:
   actor_lr: 3.0e-4
   batch_size: 512
+  # Not the paper's loss: + 1.0 * mean |pi(s)|^2 keeps the actors' tanh off the corner of the action square
+  # they otherwise run into with more environments (the robot circles on the spot). One H100, 3 seeds each:
+  # seed mean first at 0.95 after 1.85M steps (best 0.981) with it; best 0.920 in 3M steps without.
+  action_penalty: 1.0
 pools:
   ordinary_capacity: 3100000  # holds the whole run (3.0M steps, warm-up included)
 train:
