@@ -90,3 +90,19 @@ def test_compile_clock_sees_a_real_compile():
         first = clock.seconds()
         f(jnp.ones((8, 8))).block_until_ready()  # cached: no new compile
     assert first > 0 and clock.seconds() == first
+
+
+def test_ppo_act_refuses_exploration_noise_and_acts_without_it():
+    """PPO's acting rule shares the off-policy agents' signature but explores with its own spread."""
+    import jax.numpy as jnp
+
+    from darcjax.algo import make_agent
+
+    cfg = load(builtin_config_path("ppo"))
+    agent = make_agent(cfg.agent, 28, 2)
+    state = agent.init(jax.random.PRNGKey(0))
+    obs = jnp.zeros((3, 28))
+    greedy = agent.act(state, obs, jax.random.PRNGKey(1))
+    assert greedy.shape == (3, 2)
+    with pytest.raises(ValueError, match="no exploration noise"):
+        agent.act(state, obs, jax.random.PRNGKey(1), True, jnp.full((3, 1), 0.2))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -42,6 +42,20 @@ class AgentState:
     """int32 (): updates done so far (TD3's policy delay reads it)."""
 
 
+class ActFn(Protocol):
+    """An agent's acting rule: (state, obs (..., obs_size), key, explore, noise) -> action (..., action_size)
+    in [-1, 1]. ``noise``: per-row exploration standard deviations (off-policy agents; None: the config's)."""
+
+    def __call__(
+        self,
+        state: Any,
+        obs: jax.Array,
+        key: jax.Array,
+        explore: bool = False,
+        noise: jax.Array | None = None,
+    ) -> jax.Array: ...
+
+
 @dataclass(frozen=True)
 class Agent:
     """An algorithm as pure functions; see docs/design.md for the contract.
@@ -54,9 +68,9 @@ class Agent:
     """
 
     init: Callable[[jax.Array], AgentState]
-    act: Callable[..., jax.Array]
-    """``act(state, obs, key, explore=False, noise=None)`` for the off-policy agents (:func:`make_act`);
-    PPO's ``act(state, obs, key, explore)`` takes no noise."""
+    act: ActFn
+    """``act(state, obs, key, explore=False, noise=None)`` (:func:`make_act` for the off-policy agents; PPO's
+    explores with its own policy's spread and refuses a ``noise``)."""
     update: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, Metrics]]
     minibatches: int
     sample_noise: Callable[[jax.Array, Transition], jax.Array]
@@ -228,7 +242,7 @@ def actor_loss_fn(
     return loss
 
 
-def make_act(nets: Networks, cfg: AgentConfig, judges: tuple[int, ...]) -> Callable[..., jax.Array]:
+def make_act(nets: Networks, cfg: AgentConfig, judges: tuple[int, ...]) -> ActFn:
     """Acting rule shared by all agents.
 
     Actor ``i`` proposes a_i = pi_i(s) and critic ``judges[i]`` scores it; the highest score wins, ties go to

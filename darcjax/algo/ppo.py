@@ -58,7 +58,11 @@ def make(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
     def init(key: jax.Array) -> tuple[Any, Any, Any]:
         return init_params(nets, key, obs_size)
 
-    def act(state: Any, obs: jax.Array, key: jax.Array, explore: bool) -> jax.Array:
+    def act(
+        state: Any, obs: jax.Array, key: jax.Array, explore: bool = False, noise: jax.Array | None = None
+    ) -> jax.Array:
+        if noise is not None:
+            raise ValueError("PPO explores with its policy's own spread; it takes no exploration noise")
         return make_policy(state, deterministic=not explore)(obs, key)[0]
 
     def brax_trains(*_: Any) -> Any:
