@@ -39,11 +39,13 @@ def main(argv: list[str] | None = None) -> int:
     if a.observations < 1:
         p.error("--observations must be at least 1")
     cfg, seeds, agent_state, step, source = load_checkpoint(a.run, a.checkpoint, log=lambda _: None)
+    if cfg.agent.algo == "ppo":
+        p.error("this reads the tanh actors of the off-policy agents; agent.algo ppo has none")
     from darcjax.algo import make_agent
 
     env = make_eval_env(cfg, cfg.env.arena)
     obs = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(a.seed), a.observations)).obs
-    nets = make_agent(cfg.agent, obs.shape[-1], 2).networks
+    nets = make_agent(cfg.agent, obs.shape[-1], env.action_size).networks
     for s in range(seeds):
         state = jax.tree.map(lambda x, s=s: x[s], agent_state)
         for i, actor in enumerate(state.actors):

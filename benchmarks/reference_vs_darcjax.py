@@ -31,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # for `benchmarks.
 
 # Imported first: it sets the JAX and OpenMP environment before jax and torch load.
 from benchmarks.reference import train as reference  # noqa: E402, I001
+from benchmarks.reference.darc import unsupported  # noqa: E402
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -120,6 +121,8 @@ def main() -> None:
         p.error(str(e))
     if cfg.agent.algo != "darc":
         p.error(f"the reference pipeline implements DARC only (agent.algo is {cfg.agent.algo!r})")
+    if off := unsupported(cfg.agent):
+        p.error(f"the reference pipeline implements the paper's DARC, without {', '.join(off)} (--config)")
     steps = a.reference_steps or cfg.train.chunk_iterations * cfg.env.num_envs
 
     def settings(c: cfglib.Config, path: str, overrides: list[str]) -> dict:

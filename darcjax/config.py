@@ -387,7 +387,8 @@ class AgentConfig(_Section):
     (off-policy agents). 0 (default, the paper's): none. With 1,024 and more environments the actors of
     ``corridor_3m`` were measured to run into a corner of the action square early and stay there (tanh
     saturated, so the policy gradient vanishes: the robot circles on the spot); a penalty keeps the tanh
-    head off its bounds while Q is still small next to it (docs/results.md)."""
+    head off its bounds while Q is still small next to it (docs/results.md). The logged ``actor_loss`` then
+    includes the term."""
     policy_delay: PositiveInt = 2
     """TD3 only: critic updates per actor update."""
     batch_size: PositiveInt = 256
@@ -409,6 +410,14 @@ class AgentConfig(_Section):
                 f"agent.exploration_noise_max {self.exploration_noise_max} is below agent.exploration_noise "
                 f"{self.exploration_noise}; it must be at least that (the first environment's noise)"
             )
+        if self.algo == "ppo":  # Brax's PPO trains with its own loss and noise: a set field would do nothing
+            unread = {
+                "exploration_noise_max": self.exploration_noise_max is not None,
+                "lr_decay_updates": self.lr_decay_updates != 0,
+                "action_penalty": self.action_penalty != 0.0,
+            }
+            if off := [f"agent.{k}" for k, on in unread.items() if on]:
+                raise ValueError(f"agent.algo ppo does not read {', '.join(off)}; leave it at its default")
         if len(self.critic_hidden) < 2:
             raise ValueError(
                 f"agent.critic_hidden {list(self.critic_hidden)} needs at least two layers: the state "

@@ -163,3 +163,14 @@ def test_shipped_configs_keep_the_whole_run_in_the_ordinary_pool(name):
     assert stored_transitions(cfg) + demos <= cfg.pools.ordinary_capacity
     literal = cfglib.load(CONFIGS[0].parent / "paper_literal.yaml")
     assert literal.pools.ordinary_capacity == 1_000_000 < stored_transitions(literal)
+
+
+@pytest.mark.parametrize(
+    "field", ["agent.action_penalty=0.5", "agent.exploration_noise_max=0.3", "agent.lr_decay_updates=10"]
+)
+def test_ppo_refuses_the_off_policy_learner_fields(field):
+    ppo = cfglib.builtin_config_path("ppo")
+    with pytest.raises(ConfigError, match=rf"agent\.algo ppo does not read {field.split('=')[0]}"):
+        cfglib.load(ppo, [field])
+    cfglib.load(ppo)  # as shipped it sets none of them
+    cfglib.load(cfglib.builtin_config_path("quick"), [field])  # the off-policy agents read them

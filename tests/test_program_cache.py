@@ -213,6 +213,14 @@ def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_fin
     assert memory.evaluation_need(ev.eval_env, program, agent, keys, envs, 12) == memory.evaluation_need(
         ev.eval_env, evaluate.over_seeds(ev.evaluate), agent, keys, envs, 12
     )
+
+    def untraceable(*_: object) -> None:
+        raise AssertionError("traced although its output shapes were given")
+
+    # given the shapes (as the cache path's check is), the evaluation is not traced to learn them
+    assert memory.evaluation_need(
+        ev.eval_env, untraceable, agent, keys, envs, 12, program.out_info
+    ) == memory.evaluation_need(ev.eval_env, program, agent, keys, envs, 12)
     evaluate.EVALUATORS.clear()
 
 
@@ -234,11 +242,15 @@ def test_an_evaluation_too_large_for_memory_is_refused_before_its_compile(kept, 
             evaluate.evaluate_run(tiny_finished, episodes=12, log=lambda *_: None, perturb={"latency": 2})
         assert not evaluate.EVALUATORS._built  # nothing refused is kept for the next call
 
+    shapes = []  # what each check was handed: the lowered program's output shapes, or None
+    need = memory.evaluation_need
+    monkeypatch.setattr(memory, "evaluation_need", lambda *a: shapes.append(a[6]) or need(*a))
     before = len(list(folder.glob("evaluation-*")))
     del traced[:]
     refused()  # traced into the folder, refused before its compile
     refused()  # read back from the folder, refused again
     assert traced == [1] and len(list(folder.glob("evaluation-*"))) == before + 1
+    assert len(shapes) == 2 and all(s is not None for s in shapes)  # no second trace to learn the shapes
     monkeypatch.setattr(program_cache, "_export", lambda *a: 1 / 0)  # a program jax.export refuses ...
     monkeypatch.setattr(program_cache, "_load", lambda *a: None)
     refused()  # ... is checked before its compile too

@@ -349,3 +349,12 @@ def test_cli_refuses_what_it_does_not_implement(capsys, field):
     assert e.value.code == 2
     assert field.split("=")[0] in capsys.readouterr().err
     reftrain.parse_args([])  # the shipped quick.yaml has none of them
+
+
+def test_darc_refuses_what_it_does_not_implement_outside_the_cli():
+    """reference_vs_darcjax and other callers of run() build Darc without the CLI's check."""
+    with pytest.raises(ValueError, match="agent.action_penalty"):
+        Darc(AgentConfig(action_penalty=0.5), 28, 2)
+    with pytest.raises(ValueError, match="agent.compute_dtype"):
+        Darc(AgentConfig(compute_dtype="bfloat16"), 28, 2)
+    Darc(AgentConfig(actor_hidden=(4,), critic_hidden=(4, 4)), 28, 2)  # the paper's fields: built

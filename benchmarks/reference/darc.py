@@ -41,6 +41,18 @@ def lecun_init_(module: torch.nn.Module, generator: torch.Generator) -> None:
                 layer.bias.zero_()
 
 
+def unsupported(cfg: AgentConfig) -> list[str]:
+    """The learner fields set to something this pipeline does not implement (darcjax's departures from the
+    paper): refused, not ignored."""
+    off = {
+        "agent.exploration_noise_max": cfg.exploration_noise_max is not None,
+        "agent.lr_decay_updates": cfg.lr_decay_updates != 0,
+        "agent.action_penalty": cfg.action_penalty != 0.0,
+        "agent.compute_dtype": cfg.compute_dtype != "float32",
+    }
+    return [k for k, on in off.items() if on]
+
+
 class Darc:
     """The DARC learner as torch modules; ``device`` 'cpu' or 'cuda'."""
 
@@ -49,6 +61,8 @@ class Darc:
     ) -> None:
         if cfg.algo != "darc":
             raise ValueError(f"the reference pipeline implements DARC only (agent.algo is {cfg.algo!r})")
+        if off := unsupported(cfg):
+            raise ValueError(f"the reference pipeline implements the paper's DARC, without {', '.join(off)}")
         self.cfg = cfg
         self.device = torch.device(device)
         self.action_size = action_size

@@ -57,7 +57,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from benchmarks.reference.bridge import agent_state  # noqa: E402
-from benchmarks.reference.darc import Darc  # noqa: E402
+from benchmarks.reference.darc import Darc, unsupported  # noqa: E402
 from benchmarks.reference.pools import FIELDS, DualPool  # noqa: E402
 from darcjax import cli, demonstrations  # noqa: E402
 from darcjax import config as cfglib  # noqa: E402
@@ -373,13 +373,7 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Any]:
         p.error(str(e))
     if cfg.agent.algo != "darc":
         p.error(f"the reference pipeline implements DARC only (agent.algo is {cfg.agent.algo!r})")
-    # Departures from the paper that darcjax's learner has and this pipeline does not: refused, not ignored.
-    unsupported = {
-        "agent.exploration_noise_max": cfg.agent.exploration_noise_max is not None,
-        "agent.lr_decay_updates": cfg.agent.lr_decay_updates != 0,
-        "agent.action_penalty": cfg.agent.action_penalty != 0.0,
-    }
-    if off := [k for k, on in unsupported.items() if on]:
+    if off := unsupported(cfg.agent):  # Darc refuses them too, for callers of run()
         p.error(f"the reference pipeline implements the paper's DARC, without {', '.join(off)}")
     if a.device == "cuda" and not torch.cuda.is_available():
         p.error("--device cuda: torch finds no CUDA device")

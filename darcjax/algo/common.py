@@ -51,7 +51,7 @@ class ActFn(Protocol):
         state: Any,
         obs: jax.Array,
         key: jax.Array,
-        explore: bool = False,
+        explore: bool | jax.Array = False,
         noise: jax.Array | None = None,
     ) -> jax.Array: ...
 

@@ -61,6 +61,7 @@ def make(agent: AgentConfig, obs_size: int, action_size: int) -> Agent:
     def act(
         state: Any, obs: jax.Array, key: jax.Array, explore: bool = False, noise: jax.Array | None = None
     ) -> jax.Array:
+        # explore must be a Python bool here (it picks Brax's deterministic policy at trace time).
         if noise is not None:
             raise ValueError("PPO explores with its policy's own spread; it takes no exploration noise")
         return make_policy(state, deterministic=not explore)(obs, key)[0]
