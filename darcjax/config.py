@@ -386,7 +386,7 @@ class AgentConfig(_Section):
     """c: the actor's loss becomes -mean Q(s, pi(s)) + c * mean(|pi(s)|^2), the squared action in [-1, 1]^2
     (off-policy agents). 0 (default, the paper's): none. With 1,024 and more environments the actors of
     ``corridor_3m`` were measured to run into a corner of the action square early and stay there (tanh
-    saturated, so the policy gradient vanishes: the robot circles on the spot); a penalty keeps the tanh
+    saturated, so the policy gradient vanishes: the robot circles); a penalty keeps the tanh
     head off its bounds while Q is still small next to it (docs/results.md). The logged ``actor_loss`` then
     includes the term."""
     policy_delay: PositiveInt = 2

@@ -13,7 +13,7 @@ agent:
   actor_lr: 3.0e-4
   batch_size: 512
   # Not the paper's loss: + 1.0 * mean |pi(s)|^2 keeps the actors' tanh off the corner of the action square
-  # they otherwise run into with more environments (the robot circles on the spot). One H100, 3 seeds each:
+  # they otherwise run into with more environments (the robot drives in small circles). One H100, 3 seeds each:
   # seed mean first at 0.95 after 1.85M steps (best 0.981) with it; best 0.920 in 3M steps without.
   action_penalty: 1.0
 pools:
