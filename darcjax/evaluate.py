@@ -186,7 +186,8 @@ def _evaluation_program(
     if cache is None:
         return fn
     kept, shared = cache
-    parts = {"config": cfg.to_dict(), "seeds": seeds, "perturb": perturb_text}
+    # Without train.seed: the evaluation's keys are fixed, so runs that differ only in their seed share it.
+    parts = {"config": program_cache.config_part(cfg), "seeds": seeds, "perturb": perturb_text}
     return program_cache.compile_program(
         kept,
         "evaluation",

@@ -7,9 +7,9 @@ artifact instead, named by everything the program is built from, and runs it fro
 deserialises and lowers a thin call to it (a fraction of a second) and reads the executable back from the
 compilation cache.
 
-Everything a program is built from goes into its file name (:func:`program_key`): the caller's parts (for a
-run's programs the config without ``train.seed``, which only their inputs carry, the demonstrations' bytes
-and the seeds; for an evaluation the whole config, the seeds and the perturbation),
+Everything a program is built from goes into its file name (:func:`program_key`): the caller's parts (the config
+without ``train.seed``, which only the programs' key inputs carry (:func:`config_part`); for a run's
+programs also the demonstrations' bytes and the seeds, for an evaluation the seeds and the perturbation),
 the content of darcjax's source files, Python's and the tracing libraries' versions (jax and its plugins,
 jaxlib, mujoco, mujoco-mjx, flax, optax, chex, numpy, scipy), every JAX setting, and the device platform,
 kind and count. A file that does not load, or whose inputs are not the caller's, is traced and written
@@ -73,6 +73,14 @@ def use(folder: str | Path | None) -> None:
 def folder() -> Path | None:
     """The folder in use, or None when the program cache is off."""
     return _FOLDER[0] if _FOLDER else None
+
+
+def config_part(config: Any) -> dict:
+    """``config.to_dict()`` without ``train.seed``: no program reads it (it reaches them only through their
+    key inputs, which tests/test_program_cache.py checks), so runs of several seeds share their programs."""
+    part = config.to_dict()
+    part["train"].pop("seed")
+    return part
 
 
 def source_digest() -> str:
@@ -267,6 +275,7 @@ __all__ = [
     "PlainProgram",
     "common",
     "compile_program",
+    "config_part",
     "folder",
     "program_key",
     "ready",

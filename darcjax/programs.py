@@ -131,10 +131,11 @@ def compile_programs(fns: Compiled, keys: jax.Array, seeds: int, identity: Any =
     cache = program_cache.ready() if where is None and fns.trainer.mesh is None else None
     if cache is not None:
         kept, shared = cache
-        # Everything but train.seed, which reaches the programs only through their key inputs (a test checks).
-        config = fns.trainer.config.to_dict()
-        config["train"].pop("seed")
-        parts = {"config": config, "seeds": seeds, "identity": identity}
+        parts = {
+            "config": program_cache.config_part(fns.trainer.config),
+            "seeds": seeds,
+            "identity": identity,
+        }
 
         def build(name: str, fn: Any, *args: Any) -> Any:
             return program_cache.compile_program(kept, name, fn, args, parts, shared)

@@ -3,15 +3,18 @@ tracing, trains exactly as a run without them, and a damaged or foreign file is 
 
 import csv
 import json
+import shutil
 from pathlib import Path
 
 import jax
 import numpy as np
 import pytest
+import yaml
 from _tiny import TINY
 
 from darcjax import config as cfglib
 from darcjax import program_cache, train
+from darcjax.evaluation import make_evaluator, over_seeds
 from darcjax.programs import compiled
 from darcjax.trainer import make_trainer, seed_keys
 
@@ -121,6 +124,8 @@ def test_no_program_depends_on_train_seed_which_the_key_leaves_out():
                 fns.warmup.lower(state).as_text(),
                 fns.chunk.lower(state, 0).as_text(),
                 fns.evaluate.lower(state.agent, keys, np.int32(0)).as_text(),
+                # and the evaluation `python -m darcjax.evaluate` builds from a run's config
+                over_seeds(make_evaluator(cfg).evaluate).lower(state.agent, keys, np.int32(0)).as_text(),
             ]
         )
     assert texts[0] == texts[1]
@@ -174,7 +179,7 @@ def test_the_commands_keep_programs_beside_the_compilation_cache_and_the_switch_
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", sizes[1])
 
 
-def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_finished):
+def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_finished, tmp_path):
     from darcjax import evaluate, memory
 
     folder, traced = kept
@@ -200,6 +205,18 @@ def test_evaluate_reads_its_program_back_and_scores_as_without_it(kept, tiny_fin
     )
     assert len(traced) == 1 and len(list(folder.glob("evaluation-*"))) == 2
     assert late["mean_return"] != plain["mean_return"]
+    # a run that differs only in train.seed evaluates through the same program (its keys are fixed): read
+    # back, not traced, and it scores the same agent the same
+    other = tmp_path / "seed7"
+    shutil.copytree(tiny_finished, other)
+    saved = yaml.safe_load((other / "config.yaml").read_text())
+    saved["train"]["seed"] = 7
+    (other / "config.yaml").write_text(yaml.safe_dump(saved))
+    evaluate.EVALUATORS.clear()
+    del traced[:]
+    seven, _, _ = evaluate.evaluate_run(other, episodes=12, log=lambda *_: None)
+    assert traced == [] and len(list(folder.glob("evaluation-*"))) == 2
+    assert json.dumps(seven, sort_keys=True) == json.dumps(plain, sort_keys=True)
     # the memory check reads the program's output shapes: the same bytes as tracing the evaluation
     cfg, seeds, agent, _, _ = evaluate.load_checkpoint(tiny_finished, log=lambda *_: None)
     # restored into abstract shapes, still device arrays (what load_agent's callers get)
