@@ -49,9 +49,10 @@ def nearest_surface(env: Any, pose: jax.Array, obstacles: jax.Array) -> tuple[ja
 
 def rollout_last_steps(env: Any, agent: Any, state_params: Any, episodes: int, seed: int) -> dict:
     """Run ``episodes`` environments to their first episode's end; per environment (episodes,): outcome
-    flags and, from the step before the end, pose (3,), clearance, nearest-surface bearing, last command
-    (2,), action (2,), the smallest beam range (m), the goal's distance (m) and heading (rad) as observed; and the steps of the episode begun within
-    :data:`CLOSE` of a surface (``close_steps``)."""
+    flags and, from the step before the end, pose (3,), clearance (m), nearest-surface bearing (rad), the
+    command then executing (2,: the previous step's (v m/s, w rad/s)), the action that ended it (2,), the
+    smallest beam range (m), the goal's distance (m) and heading (rad) as observed; and the steps of the
+    episode begun within :data:`CLOSE` of a surface (``close_steps``)."""
     max_steps = env.config.max_steps
     beams = env.config.lidar_beams
     max_range = env.config.lidar_max_range

@@ -36,10 +36,13 @@ import sys
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import jax
 from jax import export
+
+if TYPE_CHECKING:
+    from darcjax.config import Config
 
 _FOLDER: list[Path] = []
 """The folder in use (set by :func:`use` from :func:`darcjax.compile_cache.enable`), or empty: off."""
@@ -75,7 +78,7 @@ def folder() -> Path | None:
     return _FOLDER[0] if _FOLDER else None
 
 
-def config_part(config: Any) -> dict:
+def config_part(config: Config) -> dict[str, Any]:
     """``config.to_dict()`` without ``train.seed``: no program reads it (it reaches them only through their
     key inputs, which tests/test_program_cache.py checks), so runs of several seeds share their programs."""
     part = config.to_dict()
