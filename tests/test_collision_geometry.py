@@ -1,5 +1,5 @@
 """benchmarks/collision_geometry.py: the nearest surface's distance and bearing against hand-computed poses in
-the open room, the per-collision summary against hand-made records, and the rollout's outcomes against
+the open room and beside a turned box and a disc, the per-collision summary against hand-made records, and the rollout's outcomes against
 darcjax.evaluation's rollout of the same weights on the same tasks."""
 
 import json
@@ -43,6 +43,38 @@ def test_nearest_surface_hand_computed(pose, clearance, bearing_deg):
     assert float(c) == pytest.approx(clearance, abs=1e-5)
     got = math.degrees(float(b))
     assert min(abs(got - bearing_deg), 360 - abs(got - bearing_deg)) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("robot", "heading", "clearance", "bearing_deg"),
+    [
+        # box slot 3 (half extents 0.25 x 0.4 m) at the origin turned by 0.5 rad; in its frame:
+        ((0.40, 0.0), 0.5 + math.pi / 2, 0.15, 90.0),  # 0.15 m off its short face, the face on the left
+        ((0.0, 0.60), 0.5, 0.20, -90.0),  # 0.2 m off its long face, heading along the box's x: on the right
+        ((0.35, 0.50), 0.5, math.sqrt(0.02), -135.0),  # 0.1 m off both faces: its corner, behind on the right
+    ],
+)
+def test_nearest_surface_hand_computed_obstacles(robot, heading, clearance, bearing_deg):
+    """A turned box and a disc moved into the middle of corridor_3m, the other slots far outside it; the
+    robot's position is given in the box's frame."""
+    cfg = cfglib.load(QUICK)
+    env = envlib.make("corridor_3m", cfg.env, cfg.reward)
+    shapes = [s.shape for s in env.slots]
+    assert shapes[3] == ("box", 0.25, 0.4) and shapes[0] == ("disc", 0.25, 0.25)
+    obstacles = np.array([[100.0 + 10 * i, 100.0, 0.0] for i in range(len(shapes))], np.float32)
+    obstacles[3] = (0.0, 0.0, 0.5)
+    obstacles[0] = (6.0, 0.0, 0.0)
+    c, s = math.cos(0.5), math.sin(0.5)
+    xy = (c * robot[0] - s * robot[1], s * robot[0] + c * robot[1])
+    got_c, got_b = cg.nearest_surface(env, jnp.asarray((*xy, heading), jnp.float32), jnp.asarray(obstacles))
+    assert float(got_c) == pytest.approx(clearance, abs=1e-5)
+    got = math.degrees(float(got_b))
+    assert min(abs(got - bearing_deg), 360 - abs(got - bearing_deg)) < 1e-3
+    # the disc (radius 0.25 m) at (6, 0): 0.2 m off it in the direction 1 rad, heading 0.3 rad left of it
+    pose = (6.0 + 0.45 * math.cos(1.0), 0.45 * math.sin(1.0), 1.0 + math.pi - 0.3)
+    got_c, got_b = cg.nearest_surface(env, jnp.asarray(pose, jnp.float32), jnp.asarray(obstacles))
+    assert float(got_c) == pytest.approx(0.2, abs=1e-5)
+    assert math.degrees(float(got_b)) == pytest.approx(math.degrees(0.3), abs=1e-3)
 
 
 def test_summary_hand_counted():
