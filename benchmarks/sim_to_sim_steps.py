@@ -12,8 +12,9 @@ difference (torch - JAX) can be set against the sum of its per-step reward diffe
 
 Prints one JSON line: episodes, steps, the largest action difference, the steps whose reward differs by
 more than ``TOL`` and the terms that differ there, how many of those had a turn rate within ``AT`` of
-``reward.turn_sharp_from`` on either side, the episodes whose return differs, and whether each of them is
-matched by its steps' sum (to ``TOL`` per differing step). ``--rows`` writes one JSON line per differing step:
+``reward.turn_sharp_from`` on either side, the episodes whose return differs by more than ``RETURN_TOL``, and
+whether each of them is matched by its steps' sum (to ``RETURN_TOL``). A difference the steps do not explain
+comes from the JAX rollout's own path drifting from the torch one (it acts on its own observations). ``--rows`` writes one JSON line per differing step:
 episode, step, both actions, both executed turn rates (rad/s), both sides' differing terms.
 """
 
@@ -36,6 +37,9 @@ from darcjax.export import jax_policy, sim_env
 
 TOL = 1e-3
 """Reward difference (per step) that counts as a difference."""
+RETURN_TOL = 0.1
+"""Return difference (per episode) that counts as a difference: float32 sums of a few hundred rewards of
+order 10 differ by up to about 0.01 between the two sides' orders of addition."""
 AT = 1e-5
 """Distance (rad/s) from ``reward.turn_sharp_from`` within which a turn rate counts as on the threshold."""
 
@@ -97,11 +101,9 @@ def summarize(per_episode: dict, rows: list[dict], jax_return: np.ndarray) -> di
     """The JSON line: counts over the differing steps, and each differing episode's return difference
     (torch - JAX rollout) against the sum of its steps' reward differences."""
     ret_diff = per_episode["torch_return"] - jax_return
-    n_rows = np.bincount([r["episode"] for r in rows], minlength=len(ret_diff))
-    differing = np.flatnonzero(np.abs(ret_diff) > TOL)
-    explained = [
-        bool(abs(ret_diff[e] - per_episode["step_diff_sum"][e]) <= TOL * max(1, n_rows[e])) for e in differing
-    ]
+    n_rows = np.bincount(np.array([r["episode"] for r in rows], np.int64), minlength=len(ret_diff))
+    differing = np.flatnonzero(np.abs(ret_diff) > RETURN_TOL)
+    explained = [bool(abs(ret_diff[e] - per_episode["step_diff_sum"][e]) <= RETURN_TOL) for e in differing]
     by_term: dict[str, int] = {}
     for r in rows:
         for k in r["terms"]:
@@ -116,6 +118,8 @@ def summarize(per_episode: dict, rows: list[dict], jax_return: np.ndarray) -> di
         "episodes_with_return_diff": len(differing),
         "max_abs_return_diff": float(np.max(np.abs(ret_diff))) if len(ret_diff) else 0.0,
         "return_diffs_explained_by_steps": int(sum(explained)),
+        "differing_episodes": [int(e) for e in differing],
+        "differing_steps_per_episode": [int(n_rows[e]) for e in differing],
         "return_diffs": [round(float(ret_diff[e]), 3) for e in differing],
         "step_diff_sums": [round(float(per_episode["step_diff_sum"][e]), 3) for e in differing],
     }

@@ -72,22 +72,27 @@ def test_a_flipped_turn_is_found_and_priced(setup):
 
 def test_summary_against_hand_built_episodes():
     per_episode = {
-        "torch_return": np.array([10.0, 5.0, -3.0]),
-        "step_diff_sum": np.array([98.0, 0.0, -1.5]),
-        "length": np.array([40, 12, 7]),
+        "torch_return": np.array([10.0, 5.0, -3.0, 2.0]),
+        "step_diff_sum": np.array([98.0, 0.0, -1.5, 0.0]),
+        "length": np.array([40, 12, 7, 20]),
         "max_action_diff": 3e-7,
     }
     rows = [
         {"episode": 0, "terms": {"turn": (-2.0, -100.0)}, "at_sharp_turn": True},
         {"episode": 2, "terms": {"turn": (-2.0, -0.5), "oscillation": (0.0, 0.0)}, "at_sharp_turn": False},
     ]
-    # JAX returns: episode 0 differs by 98 (its step explains it), 1 agrees, 2 differs by 4 (its step: -1.5).
-    out = sss.summarize(per_episode, rows, np.array([-88.0, 5.0, -7.0]))
-    assert out["episodes"] == 3 and out["steps"] == 59
+    # JAX returns: episode 0 differs by 98 (its step explains it), 1 agrees, 2 differs by 4 (its step: -1.5),
+    # 3 by 0.01 (rounding, under RETURN_TOL).
+    out = sss.summarize(per_episode, rows, np.array([-88.0, 5.0, -7.0, 1.99]))
+    assert out["episodes"] == 4 and out["steps"] == 79
     assert out["differing_steps"] == 2
     assert out["differing_steps_by_term"] == {"turn": 2, "oscillation": 1}
     assert out["differing_steps_at_sharp_turn"] == 1
     assert out["episodes_with_return_diff"] == 2
     assert out["return_diffs"] == [98.0, 4.0]
+    assert out["differing_episodes"] == [0, 2] and out["differing_steps_per_episode"] == [1, 1]
     assert out["return_diffs_explained_by_steps"] == 1
     assert out["max_abs_return_diff"] == 98.0
+    # No differing step and equal returns: nothing to report.
+    same = sss.summarize(per_episode, [], per_episode["torch_return"])
+    assert same["differing_steps"] == 0 and same["episodes_with_return_diff"] == 0
