@@ -31,6 +31,7 @@ import numpy as np
 
 from darcjax.deploy import load_policy
 from darcjax.deploy.shipped import resolve
+from darcjax.env import robot as robot_lib
 from darcjax.env.reward import TERMS
 from darcjax.evaluation import make_rollout
 from darcjax.export import jax_policy, sim_env
@@ -38,8 +39,9 @@ from darcjax.export import jax_policy, sim_env
 TOL = 1e-3
 """Reward difference (per step) that counts as a difference."""
 RETURN_TOL = 0.1
-"""Return difference (per episode) that counts as a difference: float32 sums of a few hundred rewards of
-order 10 differ by up to about 0.01 between the two sides' orders of addition."""
+"""Return difference (per episode) that counts as a difference: the episode returns are float32 running sums
+of a few hundred rewards of order 10, and the per-step differences under ``TOL`` add up too; together these
+reach about 0.01."""
 AT = 1e-5
 """Distance (rad/s) from ``reward.turn_sharp_from`` within which a turn rate counts as on the threshold."""
 
@@ -49,7 +51,14 @@ def compare_steps(env: Any, torch_act: Any, jax_act: Any, keys: jax.Array) -> tu
     each step with ``jax_act`` too and stepping both actions from the same state. Returns per-episode arrays
     (torch return, summed per-step reward difference torch - JAX, length; (E,)) and one row per step whose
     reward terms differ by more than :data:`TOL`."""
+    if env.config.control_latency:
+        raise ValueError(
+            "the per-step comparison needs control_latency 0: with latency the step executes a queued command"
+        )
     reset, step = jax.jit(env.reset), jax.jit(env.step)
+    # The executed command, as the step computes it without latency (the state's prev_command is zeroed on
+    # the step an episode ends).
+    execute = jax.jit(lambda a, s: robot_lib.command(a, s.prev_command, env.robot, env.config, s.limit_scale))
     sharp = env.reward_config.turn_sharp_from
     returns, diffs, lengths, rows = [], [], [], []
     max_action_diff = 0.0
@@ -68,7 +77,8 @@ def compare_steps(env: Any, torch_act: Any, jax_act: Any, keys: jax.Array) -> tu
                 if abs(float(s_t.reward_terms[k]) - float(s_j.reward_terms[k])) > TOL
             }
             if terms or abs(dr) > TOL:
-                w_t, w_j = float(s_t.prev_command[1]), float(s_j.prev_command[1])
+                w_t = float(execute(jnp.asarray(a_t), state)[1])
+                w_j = float(execute(jnp.asarray(a_j), state)[1])
                 rows.append(
                     {
                         "episode": e,

@@ -55,6 +55,7 @@ def test_a_flipped_turn_is_found_and_priced(setup):
     per_episode, rows = sss.compare_steps(env, flipped, act, keys)
     assert rows, "a full turn against the policy's own must change some step's reward"
     assert per_episode["max_action_diff"] >= 1.0
+    assert any("turn" in r["terms"] for r in rows), "opposite full turns must change some step's turn price"
     for r in rows:
         assert r["action_torch"][1] in (-1.0, 1.0)
         # The row's reward difference is the sum of the terms that differ.
@@ -63,6 +64,16 @@ def test_a_flipped_turn_is_found_and_priced(setup):
             t, j = r["terms"]["turn"]
             assert t == pytest.approx(_turn_price(r["w_torch"], rc))
             assert j == pytest.approx(_turn_price(r["w_jax"], rc))
+    # The torch side drives: its return is that of an episode driven by the flipped rule alone.
+    reset, step = jax.jit(env.reset), jax.jit(env.step)
+    for e, key in enumerate(keys):
+        state = reset(key)
+        for _ in range(env.config.max_steps):
+            state = step(state, jax.numpy.asarray(flipped(state.obs)))
+            if bool(state.metrics.finished):
+                break
+        assert float(state.metrics.episode_return) == pytest.approx(per_episode["torch_return"][e], abs=1e-3)
+        assert int(state.metrics.episode_length) == per_episode["length"][e]
     for e in range(len(keys)):
         mine = [r["reward_diff"] for r in rows if r["episode"] == e]
         # Steps under the tolerance add at most TOL each.
@@ -96,3 +107,35 @@ def test_summary_against_hand_built_episodes():
     # No differing step and equal returns: nothing to report.
     same = sss.summarize(per_episode, [], per_episode["torch_return"])
     assert same["differing_steps"] == 0 and same["episodes_with_return_diff"] == 0
+
+
+def test_the_script_uses_sim_to_sims_tasks():
+    """The script's JAX rollout and torch episodes are sim_to_sim's (same reset keys): its largest return
+    difference is the one sim_to_sim reports on the same tasks."""
+    import json
+    import subprocess
+
+    from darcjax.export import sim_to_sim
+
+    r = subprocess.run(
+        [
+            sys.executable,
+            "benchmarks/sim_to_sim_steps.py",
+            "--arena",
+            "open",
+            "--episodes",
+            "3",
+            "--max-steps",
+            "40",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["export"] == "general" and out["arena"] == "open" and out["episodes"] == 3
+    ref = sim_to_sim(resolve("general"), "open", 3, 0, max_steps=40)
+    assert out["steps"] == sum(ref["torch"]["length"])
+    assert out["max_abs_return_diff"] == pytest.approx(ref["max_return_diff"], abs=1e-3)
+    assert out["max_action_diff"] < 1e-4
