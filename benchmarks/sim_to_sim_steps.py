@@ -14,8 +14,9 @@ Prints one JSON line: episodes, steps, the largest action difference, the steps 
 more than ``TOL`` and the terms that differ there, how many of those had a turn rate within ``AT`` of
 ``reward.turn_sharp_from`` on either side, the episodes whose return differs by more than ``RETURN_TOL``, and
 whether each of them is matched by its steps' sum (to ``RETURN_TOL``). A difference the steps do not explain
-comes from the JAX rollout's own path drifting from the torch one (it acts on its own observations). ``--rows`` writes one JSON line per differing step:
-episode, step, both actions, both executed turn rates (rad/s), both sides' differing terms.
+comes from the JAX rollout's own path drifting from the torch one (it acts on its own observations).
+``--rows`` writes one JSON line per differing step: episode, step, both actions, both executed turn rates
+(rad/s), both sides' differing terms.
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ import numpy as np
 
 from darcjax.deploy import load_policy
 from darcjax.deploy.shipped import resolve
-from darcjax.env import robot as robot_lib
 from darcjax.env.reward import TERMS
 from darcjax.evaluation import make_rollout
 from darcjax.export import jax_policy, sim_env
@@ -56,9 +56,8 @@ def compare_steps(env: Any, torch_act: Any, jax_act: Any, keys: jax.Array) -> tu
             "the per-step comparison needs control_latency 0: with latency the step executes a queued command"
         )
     reset, step = jax.jit(env.reset), jax.jit(env.step)
-    # The executed command, as the step computes it without latency (the state's prev_command is zeroed on
-    # the step an episode ends).
-    execute = jax.jit(lambda a, s: robot_lib.command(a, s.prev_command, env.robot, env.config, s.limit_scale))
+    # The command the step executes (the next state's prev_command is zeroed on the step an episode ends).
+    execute = jax.jit(lambda s, a: env._execute(s, a)[0])
     sharp = env.reward_config.turn_sharp_from
     returns, diffs, lengths, rows = [], [], [], []
     max_action_diff = 0.0
@@ -77,8 +76,8 @@ def compare_steps(env: Any, torch_act: Any, jax_act: Any, keys: jax.Array) -> tu
                 if abs(float(s_t.reward_terms[k]) - float(s_j.reward_terms[k])) > TOL
             }
             if terms or abs(dr) > TOL:
-                w_t = float(execute(jnp.asarray(a_t), state)[1])
-                w_j = float(execute(jnp.asarray(a_j), state)[1])
+                w_t = float(execute(state, jnp.asarray(a_t))[1])
+                w_j = float(execute(state, jnp.asarray(a_j))[1])
                 rows.append(
                     {
                         "episode": e,

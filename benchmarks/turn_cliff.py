@@ -6,9 +6,9 @@ The reward's turn term pays ``reward.turn_sharp_penalty`` once |w| >= ``reward.t
 shipped configs set the angular range ``env.max_angular_velocity`` to that same 0.6 rad/s, so only an
 executed turn at exactly the full rate pays it. Runs the export's weights greedily through darcjax.algo's
 acting rule in the export's env with its evaluation settings, one episode per environment from its own
-reset key, and counts over the episodes' steps: the steps that paid the
-sharp price, the steps whose angular action was exactly +-1.0, and the steps whose executed |w| was at
-least ``turn_sharp_from``. Prints one JSON line.
+reset key, and counts over the episodes' steps: the steps that paid the sharp price, the steps whose angular
+action was exactly +-1.0, and the steps whose executed |w| was at least ``turn_sharp_from``. Prints one JSON
+line.
 """
 
 from __future__ import annotations
@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 
 from darcjax.deploy.shipped import resolve
-from darcjax.env import robot as robot_lib
 from darcjax.export import jax_policy, sim_env
 
 
@@ -31,11 +30,9 @@ def count_steps(env: Any, agent: Any, params: Any, episodes: int, seed: int) -> 
     (``steps``), of those that paid the sharp-turn price (``sharp_steps``), whose angular action was exactly
     +-1.0 (``full_action_steps``) and whose executed |w| reached ``reward.turn_sharp_from``
     (``full_rate_steps``)."""
-    if env.config.control_latency:
-        raise ValueError("the count needs control_latency 0: with latency the step executes a queued command")
     rc = env.reward_config
     reset, step = jax.vmap(env.reset), jax.vmap(env.step)
-    execute = jax.vmap(lambda a, prev, scale: robot_lib.command(a, prev, env.robot, env.config, scale))
+    execute = jax.vmap(lambda s, a: env._execute(s, a)[0])
     act_key = jax.random.PRNGKey(0)  # unused by the greedy rule
 
     def body(carry, _):
@@ -43,9 +40,8 @@ def count_steps(env: Any, agent: Any, params: Any, episodes: int, seed: int) -> 
         a = agent.act(params, s.obs, act_key, False)
         s2 = step(s, a)
         live = ~done
-        # The executed command, as the step computes it without latency (the state's prev_command is zeroed
-        # on the step an episode ends).
-        w = execute(a, s.prev_command, s.limit_scale)[:, 1]
+        # The command the step executes (the next state's prev_command is zeroed on the step an episode ends).
+        w = execute(s, a)[:, 1]
         counts = (
             live.sum(),
             (live & (s2.reward_terms["turn"] == rc.turn_sharp_penalty)).sum(),
