@@ -5,7 +5,9 @@
 # setting with 1,024 or more environments failed within 4-10M steps (stood still, or collided). On one H200
 # (3 seeds): 3.5x the faithful config's env steps/s, seed mean at 0.9 after 22.7 s against its 27.1 s,
 # each seed at 0.95 after 16-23 s; the seeds' last evaluations still swing by up to 18 points.
-# The action penalty below came after that sweep (docs/results.md, "The stand-still of the large arms").
+# The action penalty below came after that sweep (docs/results.md, "The stand-still of the large arms"), and
+# the learning-rate decay after that ("Learning rates that decay to zero", one H100, 3 seeds: every seed's
+# last five evaluations within 3.7 points, seed mean 0.955 at the end, against 22-28 points and 0.880 without).
 base: corridor_3m.yaml
 env:
   num_envs: 512
@@ -16,6 +18,10 @@ agent:
   # they otherwise run into with more environments (the robot drives in small circles). One H100, 3 seeds each:
   # seed mean first at 0.95 after 1.85M steps (best 0.981) with it; best 0.920 in 3M steps without.
   action_penalty: 1.0
+  # Not the paper's constant rates: both fall linearly to 0 over the run's 23,600 cross updates (5,900
+  # iterations of 4), so the policy handed over at the end has stopped moving. Change it with the run length.
+  lr_decay_updates: 23600
+  lr_final_fraction: 0.0
 pools:
   ordinary_capacity: 3100000  # holds the whole run (3.0M steps, warm-up included)
 train:
