@@ -4,10 +4,11 @@
 # jittered), evaluated during training on the procedural held-out set (1,000 layouts from seeds reserved
 # for evaluation, one episode each). After training:
 #   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
-# Sized for one GPU (pools ~5.3 GB). The batch size, updates per iteration, learning rates and run length
-# below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;
-# corridor_3m.yaml has 16), not measured: they are to be tuned on a GPU. As they are, 3 seeds took 157 s of
-# training on one H200, and seed 2 is the shipped `general` policy (darcjax/policies/general/README.md).
+# Sized for one GPU (pools ~3.4 GB). The batch size, updates per iteration and learning rates below are a
+# starting point chosen by the replay ratio (8 sampled rows per stored transition; corridor_3m.yaml has 16),
+# not tuned. The action penalty and the 12M-step run length are measured (docs/results.md, "general.yaml
+# with the action penalty"): 3 seeds took 101 s of training on one H100, and seed 2 is the shipped
+# `general` policy (darcjax/policies/general/README.md).
 base: corridor_3m.yaml
 env:
   arena: mix
@@ -24,11 +25,14 @@ agent:
   batch_size: 1024  # to be tuned on a GPU
   actor_lr: 1.0e-4  # to be tuned on a GPU
   critic_lr: 1.0e-3  # to be tuned on a GPU
+  # Not the paper's loss: + 1.0 * mean |pi(s)|^2 (as corridor_3m_fast.yaml). One H100, 3 seeds: held-out
+  # procedural success 0.872 against 0.845 without it (20M steps then), corridor_2m 0.943 against 0.867.
+  action_penalty: 1.0
 pools:
-  ordinary_capacity: 20200000  # holds the whole run (20.07M transitions + the warm-up), as corridor_3m.yaml does
+  ordinary_capacity: 12100000  # all of the run's 12.12M transitions (warm-up included) but the last 24,160: the oldest 0.2%, random warm-up steps, are overwritten
   excellent_capacity: 2000000
 train:
-  total_env_steps: 20000000  # to be tuned on a GPU
+  total_env_steps: 12000000  # the held-out success levels off from about 8M steps (docs/results.md)
   warmup_transitions: 40960
   updates_per_iteration: 16  # to be tuned on a GPU
   chunk_iterations: 25

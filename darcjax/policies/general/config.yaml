@@ -88,11 +88,12 @@ agent:
   target_noise_clip: 0.5
   exploration_noise: 0.1
   exploration_noise_max: null
+  action_penalty: 1.0
   policy_delay: 2
   batch_size: 1024
   compute_dtype: float32
 pools:
-  ordinary_capacity: 20200000
+  ordinary_capacity: 12100000
   excellent_capacity: 2000000
   excellent_quantile: 0.1
   mix_ratio: 0.7
@@ -103,7 +104,7 @@ pools:
   max_memory_gb: 40.0
 train:
   seed: 0
-  total_env_steps: 20000000
+  total_env_steps: 12000000
   warmup_transitions: 40960
   updates_per_iteration: 16
   chunk_iterations: 25
