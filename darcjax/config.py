@@ -364,7 +364,8 @@ class AgentConfig(_Section):
     steps, and stays there: a run's last evaluations then come from a policy that has stopped moving. A run
     makes ``total_env_steps / env.num_envs * train.updates_per_iteration`` updates; in one update each DARC
     and DDPG network steps once, TD3's actor once every ``policy_delay`` updates (its critics once), and
-    DA-DDPG's one critic twice (its actors once). PPO (the ``ppo`` section) does not read it."""
+    DA-DDPG's one critic twice (its actors once). PPO (the ``ppo`` section) does not read it. For DARC and
+    DDPG, ``python -m darcjax.train`` notes when N differs from the run's updates."""
     lr_final_fraction: Fraction = 0.0
     """The learning rates after ``lr_decay_updates`` steps, as a fraction of their start (only read when
     ``lr_decay_updates`` > 0)."""

@@ -64,7 +64,15 @@ from darcjax.run_folder import (  # noqa: F401 - read_run and RunResult importab
     write_eval,
 )
 from darcjax.runlog import RunLog
-from darcjax.trainer import Trainer, make_trainer, num_chunks, seed_keys, stats_to_rows, stored_transitions
+from darcjax.trainer import (
+    Trainer,
+    agent_updates,
+    make_trainer,
+    num_chunks,
+    seed_keys,
+    stats_to_rows,
+    stored_transitions,
+)
 
 RECENT = Recent(size=3)
 """The last three runs' trainers and programs in this process: :func:`run` of one of their configs again (a
@@ -212,6 +220,19 @@ def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
             f"note: the run stores {run_rows:,} transitions per seed, more than pools.ordinary_capacity "
             f"{config.pools.ordinary_capacity:,}: the oldest are overwritten from then on (on corridor_3m "
             "that was measured to undo what the policy had learned; see docs/results.md)"
+        )
+    decay, updates = config.agent.lr_decay_updates, agent_updates(config)
+    # Only where every network steps once per update (TD3's actor and DA-DDPG's critics do not).
+    if decay and decay != updates and config.agent.algo in ("darc", "ddpg"):
+        # The decay's length is counted in optimiser steps, not tied to the run: say when they part.
+        where = (
+            f"reach {config.agent.lr_final_fraction:g} of their start after {decay:,} and stay there"
+            if decay < updates
+            else f"end {updates / decay:.0%} of the way down"
+        )
+        log(
+            f"note: agent.lr_decay_updates is {decay:,} and the run makes {updates:,} updates per seed: the "
+            f"learning rates {where} (set agent.lr_decay_updates={updates} to decay over the whole run)"
         )
     with_pools = pool_mb <= tc.checkpoint_pools_max_mb
     if not with_pools:

@@ -336,6 +336,13 @@ def stored_transitions(config: Config) -> int:
     return (math.ceil(tc.warmup_transitions / n_envs) + num_chunks(config) * tc.chunk_iterations) * n_envs
 
 
+def agent_updates(config: Config) -> int:
+    """Updates one seed's run makes (cross updates for DARC): ``updates_per_iteration`` in every iteration of
+    every chunk; the warm-up makes none. Each DARC and DDPG network takes one optimiser step per update
+    (``AgentConfig.lr_decay_updates`` gives TD3's and DA-DDPG's)."""
+    return num_chunks(config) * config.train.chunk_iterations * config.train.updates_per_iteration
+
+
 def make_train(
     config: Config, seeds: int = 1, demonstrations: Transition | None = None
 ) -> Callable[[jax.Array], tuple[TrainState, ChunkStats]]:

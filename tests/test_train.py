@@ -277,6 +277,35 @@ def test_a_pool_smaller_than_the_run_is_pointed_out():
     assert lines and not [x for x in lines if "overwritten" in x]
 
 
+def test_a_learning_rate_decay_that_does_not_span_the_run_is_pointed_out():
+    # TINY with 2 updates per iteration: 4 chunks x 5 iterations x 2 = 40 updates per seed, and each critic
+    # and actor of DARC takes one optimiser step per update: read back from the optimisers' step counts
+    # after a whole run.
+    from darcjax.trainer import agent_updates, make_train, make_trainer, seed_keys
+
+    u2 = "train.updates_per_iteration=2"
+    cfg = tiny(u2, "agent.lr_decay_updates=40")
+    state, _ = jax.jit(make_train(cfg))(seed_keys(0, 1))
+    counts = [
+        int(leaf[0])
+        for name in ("critic_opt", "actor_opt")
+        for path, leaf in jax.tree_util.tree_leaves_with_path(getattr(state.agent, name))
+        if jax.tree_util.keystr(path).endswith(".count")
+    ]
+    assert len(counts) == 8 and set(counts) == {40} == {agent_updates(cfg)}
+
+    def notes(*extra):
+        lines = []
+        train._describe(make_trainer(tiny(u2, *extra)), 1, lines.append)
+        return [x for x in lines if "lr_decay_updates" in x]
+
+    assert notes("agent.lr_decay_updates=40") == [] and notes() == []
+    (short,) = notes("agent.lr_decay_updates=10", "agent.lr_final_fraction=0.1")
+    assert "is 10 and the run makes 40 updates" in short and "reach 0.1 of their start after 10" in short
+    (long,) = notes("agent.lr_decay_updates=160")
+    assert "end 25% of the way down" in long and "agent.lr_decay_updates=40 " in long
+
+
 def test_an_infinite_threshold_is_not_a_fault(tmp_path):
     # P = 1 counts all stored experience as excellent: the threshold is -inf, a valid value, not a NaN stop.
     result = run(tiny("pools.excellent_quantile=1.0"), tmp_path / "r", progress=False, log=lambda *_: None)
