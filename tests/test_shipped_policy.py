@@ -1,6 +1,6 @@
 """The policy shipped in ``darcjax/policies/general``: its files load in both runtimes and agree with each
 other and with darcjax's own acting rule, its config is the one ``configs/general.yaml`` gives with the run's
-host-memory override, and its README's table is its held-out JSON, of the checkpoint it was exported from."""
+host-memory and pool overrides, and its README's table is its held-out JSON, of the checkpoint it was exported from."""
 
 import json
 import re
@@ -56,8 +56,12 @@ def test_the_shipped_weights_act_as_darcjax_acts():
 
 def test_its_config_is_what_configs_general_gives_with_the_runs_memory_limit():
     shipped_cfg = cfglib.load(FOLDER / "config.yaml")
-    # The run's one override: the host-memory guard for its three seeds' pools, which changes no learning.
-    assert shipped_cfg == cfglib.load(ROOT / "configs" / "general.yaml", ["pools.max_memory_gb=40"])
+    # The run's overrides: the host-memory guard for its three seeds' pools, which changes no learning, and
+    # an ordinary pool 24,160 rows short of the whole run, which filled only after the exported checkpoint.
+    want = ["pools.max_memory_gb=40", "pools.ordinary_capacity=12100000"]
+    assert shipped_cfg == cfglib.load(ROOT / "configs" / "general.yaml", want)
+    spec_steps = json.loads((FOLDER / "policy.json").read_text())["source"]["env_steps"]
+    assert spec_steps <= shipped_cfg.pools.ordinary_capacity
     spec = load_policy(FOLDER).spec
     assert spec.training["env"]["arena"] == "mix" and spec.training["env"]["lidar_beams"] == 24
     assert cfglib.from_dict(spec.training, source="policy.json").env == shipped_cfg.env

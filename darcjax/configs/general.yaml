@@ -6,9 +6,9 @@
 #   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
 # Sized for one GPU (pools ~3.4 GB). The batch size, updates per iteration and learning rates below are a
 # starting point chosen by the replay ratio (8 sampled rows per stored transition; corridor_3m.yaml has 16),
-# not tuned. The action penalty and the 12M-step run length are measured (docs/results.md, "general.yaml
-# with the action penalty"): 3 seeds took 101 s of training on one H100, and seed 2 is the shipped
-# `general` policy (darcjax/policies/general/README.md).
+# not tuned. The action penalty is measured (docs/results.md, "general.yaml with the action penalty"), at
+# the one run length tried with it, 12M steps: 3 seeds took 101 s of training on one H100, and seed 2 is the
+# shipped `general` policy (darcjax/policies/general/README.md; that run's ordinary pool held 12.1M rows).
 base: corridor_3m.yaml
 env:
   arena: mix
@@ -29,10 +29,10 @@ agent:
   # procedural success 0.872 against 0.845 without it (20M steps then), corridor_2m 0.943 against 0.867.
   action_penalty: 1.0
 pools:
-  ordinary_capacity: 12100000  # all of the run's 12.12M transitions (warm-up included) but the last 24,160: the oldest 0.2%, random warm-up steps, are overwritten
+  ordinary_capacity: 12200000  # holds the whole run (12.12M transitions with the warm-up), as corridor_3m.yaml does
   excellent_capacity: 2000000
 train:
-  total_env_steps: 12000000  # the held-out success levels off from about 8M steps (docs/results.md)
+  total_env_steps: 12000000  # without the penalty the held-out success levelled from about 7M of 20M steps
   warmup_transitions: 40960
   updates_per_iteration: 16  # to be tuned on a GPU
   chunk_iterations: 25

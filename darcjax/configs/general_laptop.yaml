@@ -9,6 +9,10 @@ env:
   num_envs: 64
 agent:
   batch_size: 256
+  # Not general.yaml's 1.0: the runs of docs/results.md at this scale were without the penalty, and one seed
+  # with it ("A larger collision penalty, or the action penalty") gained on the procedural set (0.801
+  # against 0.772) and lost on the held-out corridors.
+  action_penalty: 0.0
 pools:
   ordinary_capacity: 1020000  # holds the whole run (1,010,240 transitions with the warm-up)
   excellent_capacity: 200000
