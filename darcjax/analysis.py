@@ -117,19 +117,22 @@ def per_seed_summary(rows: Sequence[Mapping[str, Any]], key: str, last: int = 3)
     """Each seed's own end of ``key``, and its spread over seeds.
 
     Returns ``{"per_seed_final": [...], "final_std": float | None, "last": last, "per_seed_last_mean": [...],
-    "last_mean": float | None, "last_std": float | None}``: per seed (increasing seed order) its last logged
-    value and the mean of its last ``last`` logged values; the means over seeds and their sample standard
-    deviations (ddof 1; None with fewer than two seeds). A seed without any value gives NaN and is left out
-    of the means.
+    "last_mean": float | None, "last_std": float | None, "per_seed_last_range": [...], "per_seed_best":
+    [...]}``: per seed (increasing seed order) its last logged value, the mean of its last ``last`` logged
+    values, their range (max - min: how far a seed still moves at the end) and its best logged value; the
+    means over seeds and their sample standard deviations (ddof 1; None with fewer than two seeds). A seed
+    without any value gives NaN and is left out of the means.
     """
     if last < 1:
         raise ValueError(f"last must be at least 1, got {last}")
-    finals, lasts = [], []
+    finals, lasts, ranges, bests = [], [], [], []
     for seed_rows in rows_by_seed(rows).values():
         points = sorted((value(r, "env_steps"), value(r, key)) for r in seed_rows)
         vals = [v for _, v in points if not math.isnan(v)]
         finals.append(vals[-1] if vals else math.nan)
         lasts.append(float(np.mean(vals[-last:])) if vals else math.nan)
+        ranges.append(float(max(vals[-last:]) - min(vals[-last:])) if vals else math.nan)
+        bests.append(float(max(vals)) if vals else math.nan)
 
     def spread(xs: list[float]) -> tuple[float | None, float | None]:
         x = np.asarray([v for v in xs if not math.isnan(v)], np.float64)
@@ -144,6 +147,8 @@ def per_seed_summary(rows: Sequence[Mapping[str, Any]], key: str, last: int = 3)
         "per_seed_last_mean": lasts,
         "last_mean": last_mean,
         "last_std": last_std,
+        "per_seed_last_range": ranges,
+        "per_seed_best": bests,
     }
 
 

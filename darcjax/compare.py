@@ -5,10 +5,10 @@
 
 Reads each run folder's ``metrics.csv`` (every seed of a ``--seeds N`` run) and prints, per run: the seeds,
 the env steps and training wall seconds at which the seed-mean of ``--key`` (default greedy evaluation
-success) first reaches ``--threshold``, each seed's own first env steps there, the seed-mean at the end
-and at its best, and how the seeds spread at the end: the standard deviation over seeds of their final
-values, and the mean and standard deviation over seeds of each seed's mean over its last ``--last``
-evaluations. ``--plot`` draws the seed-mean curves with their min-max band, against env steps and
+success) first reaches ``--threshold``, each seed's own first env steps and wall seconds there, the
+seed-mean at the end and at its best, and how the seeds spread at the end: the standard deviation over
+seeds of their final values, the mean and standard deviation over seeds of each seed's mean over its last
+``--last`` evaluations, and each seed's best value and the range (max - min) of its last ``--last``. ``--plot`` draws the seed-mean curves with their min-max band, against env steps and
 against training wall seconds. Training wall seconds exclude compilation and include evaluation.
 
 ``--ci LEVEL`` (0.95, say) adds a percentile bootstrap interval over seeds to the env steps and wall
@@ -43,8 +43,18 @@ from darcjax.runlog import MetricsError, read_metrics
 
 def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
     """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
+    return [t["env_steps"] for t in _per_seed_crossings(rows, key, threshold)]
+
+
+def per_seed_wall(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[float | None]:
+    """Each seed's training wall seconds (evaluations included) at its first ``key >= threshold`` (None:
+    never), in increasing seed order."""
+    return [t["wall_s"] for t in _per_seed_crossings(rows, key, threshold)]
+
+
+def _per_seed_crossings(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[dict]:
     return [
-        analysis.time_to_threshold(seed_rows, key, threshold)["env_steps"]
+        analysis.time_to_threshold(seed_rows, key, threshold)
         for seed_rows in analysis.rows_by_seed(rows).values()
     ]
 
@@ -60,7 +70,8 @@ def compare(
     ci_seed: int = 0,
 ) -> list[dict[str, Any]]:
     """One dict per labelled run: :func:`darcjax.analysis.time_to_threshold` of the seed mean, plus
-    ``seeds``, ``per_seed_env_steps`` (:func:`per_seed_steps`), ``seeds_reached`` (how many of them reach
+    ``seeds``, ``per_seed_env_steps`` (:func:`per_seed_steps`), ``per_seed_wall_s`` (:func:`per_seed_wall`),
+    ``seeds_reached`` (how many of them reach
     the threshold) and :func:`darcjax.analysis.per_seed_summary` over the last ``last`` evaluations; with
     ``ci`` (a level), ``bootstrap`` (:func:`darcjax.analysis.bootstrap_seeds`); with ``baseline`` (a label of
     ``runs``), ``vs_baseline`` (:func:`darcjax.analysis.bootstrap_ratio`, at level ``ci`` or 0.95)."""
@@ -75,6 +86,7 @@ def compare(
             **row,
             "seeds": len(steps),
             "per_seed_env_steps": steps,
+            "per_seed_wall_s": per_seed_wall(rows, key, threshold),
             "seeds_reached": sum(s is not None for s in steps),
             **analysis.per_seed_summary(rows, key, last),
         }
@@ -146,13 +158,20 @@ def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
 
     lines = analysis.format_threshold_table(table, key).splitlines()
     last = table[0]["last"] if table else 3
-    lines[0] += f" final std | last-{last} mean (std) | seeds | reached | each seed's env steps |"
-    lines[1] += " ---: | ---: | ---: | ---: | --- |"
+    lines[0] += (
+        f" final std | last-{last} mean (std) | seeds | reached | each seed's env steps | each seed's wall s |"
+        f" each seed's best | each seed's last-{last} range |"
+    )
+    lines[1] += " ---: | ---: | ---: | ---: | --- | --- | --- | --- |"
+
+    def each(xs: Sequence[Any], fmt: str) -> str:
+        return ", ".join("-" if x is None or x != x else format(x, fmt) for x in xs)  # x != x: NaN
+
     for i, t in enumerate(table):
-        each = ", ".join("-" if s is None else f"{s:,}" for s in t["per_seed_env_steps"])
         lines[2 + i] += (
             f" {num(t['final_std'])} | {num(t['last_mean'])} ({num(t['last_std'])}) | {t['seeds']} |"
-            f" {t['seeds_reached']} | {each} |"
+            f" {t['seeds_reached']} | {each(t['per_seed_env_steps'], ',')} | {each(t['per_seed_wall_s'], '.1f')} |"
+            f" {each(t['per_seed_best'], '.3f')} | {each(t['per_seed_last_range'], '.3f')} |"
         )
     return "\n".join(lines)
 

@@ -58,6 +58,13 @@ def test_mean_and_per_seed_crossings(tmp_path, capsys):
     assert ta["last_mean"] == pytest.approx(4.3 / 6)
     assert ta["last_std"] == pytest.approx(0.1 / 2**0.5)
     assert tb["final_std"] is None and tb["last_mean"] == pytest.approx(1.1 / 3)
+    # each seed's best, the range of its last three (a: 1.0 - 0.4 and 0.9 - 0.5; b: 0.6 - 0.2) and its wall
+    # seconds at its own crossing (0.01 s a step: 200 and 300 steps)
+    assert ta["per_seed_best"] == pytest.approx([1.0, 0.9]) and tb["per_seed_best"] == pytest.approx([0.6])
+    assert ta["per_seed_last_range"] == pytest.approx([0.6, 0.4])
+    assert tb["per_seed_last_range"] == pytest.approx([0.4])
+    assert ta["per_seed_wall_s"] == pytest.approx([2.0, 3.0]) and tb["per_seed_wall_s"] == [None]
+    assert "| 2.0, 3.0 | 1.000, 0.900 | 0.600, 0.400 |" in text
 
 
 def test_last_averages_that_many_evaluations_per_seed(tmp_path):
@@ -68,6 +75,7 @@ def test_last_averages_that_many_evaluations_per_seed(tmp_path):
     assert compare.main([str(tmp_path / "a"), "--last", "2", "--json", str(out)]) == 0
     (t,) = json.loads(out.read_text())
     assert t["last"] == 2 and t["per_seed_last_mean"] == pytest.approx([0.95, 0.7])
+    assert t["per_seed_last_range"] == pytest.approx([0.1, 0.4])
     with pytest.raises(SystemExit) as e:
         compare.main([str(tmp_path / "a"), "--last", "0"])
     assert e.value.code == 2
