@@ -8,8 +8,9 @@ the env steps and training wall seconds at which the seed-mean of ``--key`` (def
 success) first reaches ``--threshold``, each seed's own first env steps and wall seconds there, the
 seed-mean at the end and at its best, and how the seeds spread at the end: the standard deviation over
 seeds of their final values, the mean and standard deviation over seeds of each seed's mean over its last
-``--last`` evaluations, and each seed's best value and the range (max - min) of its last ``--last``. ``--plot`` draws the seed-mean curves with their min-max band, against env steps and
-against training wall seconds. Training wall seconds exclude compilation and include evaluation.
+``--last`` evaluations, and each seed's best value and the range (max - min) of its last ``--last``.
+``--plot`` draws the seed-mean curves with their min-max band, against env steps and against training wall
+seconds. Training wall seconds exclude compilation and include evaluation.
 
 ``--ci LEVEL`` (0.95, say) adds a percentile bootstrap interval over seeds to the env steps and wall
 seconds to the threshold and to the final seed mean; ``--baseline LABEL`` adds each run's ratio of env steps
@@ -41,22 +42,18 @@ from darcjax import analysis, cli
 from darcjax.runlog import MetricsError, read_metrics
 
 
-def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
-    """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
-    return [t["env_steps"] for t in _per_seed_crossings(rows, key, threshold)]
-
-
-def per_seed_wall(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[float | None]:
-    """Each seed's training wall seconds (evaluations included) at its first ``key >= threshold`` (None:
-    never), in increasing seed order."""
-    return [t["wall_s"] for t in _per_seed_crossings(rows, key, threshold)]
-
-
-def _per_seed_crossings(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[dict]:
+def per_seed_crossings(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[dict[str, Any]]:
+    """Each seed's :func:`darcjax.analysis.time_to_threshold`, in increasing seed order: its first env steps
+    with ``key >= threshold`` and its training wall seconds there (evaluations included; None: never)."""
     return [
         analysis.time_to_threshold(seed_rows, key, threshold)
         for seed_rows in analysis.rows_by_seed(rows).values()
     ]
+
+
+def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
+    """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
+    return [t["env_steps"] for t in per_seed_crossings(rows, key, threshold)]
 
 
 def compare(
@@ -70,8 +67,7 @@ def compare(
     ci_seed: int = 0,
 ) -> list[dict[str, Any]]:
     """One dict per labelled run: :func:`darcjax.analysis.time_to_threshold` of the seed mean, plus
-    ``seeds``, ``per_seed_env_steps`` (:func:`per_seed_steps`), ``per_seed_wall_s`` (:func:`per_seed_wall`),
-    ``seeds_reached`` (how many of them reach
+    ``seeds``, ``per_seed_env_steps`` and ``per_seed_wall_s`` (:func:`per_seed_crossings`), ``seeds_reached`` (how many of them reach
     the threshold) and :func:`darcjax.analysis.per_seed_summary` over the last ``last`` evaluations; with
     ``ci`` (a level), ``bootstrap`` (:func:`darcjax.analysis.bootstrap_seeds`); with ``baseline`` (a label of
     ``runs``), ``vs_baseline`` (:func:`darcjax.analysis.bootstrap_ratio`, at level ``ci`` or 0.95)."""
@@ -81,12 +77,13 @@ def compare(
     out = []
     for row in analysis.threshold_table(runs, key, threshold):
         rows = runs[row["run"]]
-        steps = per_seed_steps(rows, key, threshold)
+        crossings = per_seed_crossings(rows, key, threshold)
+        steps = [t["env_steps"] for t in crossings]
         entry = {
             **row,
             "seeds": len(steps),
             "per_seed_env_steps": steps,
-            "per_seed_wall_s": per_seed_wall(rows, key, threshold),
+            "per_seed_wall_s": [t["wall_s"] for t in crossings],
             "seeds_reached": sum(s is not None for s in steps),
             **analysis.per_seed_summary(rows, key, last),
         }
@@ -159,8 +156,8 @@ def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
     lines = analysis.format_threshold_table(table, key).splitlines()
     last = table[0]["last"] if table else 3
     lines[0] += (
-        f" final std | last-{last} mean (std) | seeds | reached | each seed's env steps | each seed's wall s |"
-        f" each seed's best | each seed's last-{last} range |"
+        f" final std | last-{last} mean (std) | seeds | reached | each seed's env steps |"
+        f" each seed's wall s | each seed's best | each seed's last-{last} range |"
     )
     lines[1] += " ---: | ---: | ---: | ---: | --- | --- | --- | --- |"
 
@@ -170,8 +167,9 @@ def format_table(table: Sequence[Mapping[str, Any]], key: str) -> str:
     for i, t in enumerate(table):
         lines[2 + i] += (
             f" {num(t['final_std'])} | {num(t['last_mean'])} ({num(t['last_std'])}) | {t['seeds']} |"
-            f" {t['seeds_reached']} | {each(t['per_seed_env_steps'], ',')} | {each(t['per_seed_wall_s'], '.1f')} |"
-            f" {each(t['per_seed_best'], '.3f')} | {each(t['per_seed_last_range'], '.3f')} |"
+            f" {t['seeds_reached']} | {each(t['per_seed_env_steps'], ',')} |"
+            f" {each(t['per_seed_wall_s'], '.1f')} | {each(t['per_seed_best'], '.3f')} |"
+            f" {each(t['per_seed_last_range'], '.3f')} |"
         )
     return "\n".join(lines)
 

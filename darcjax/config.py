@@ -362,7 +362,8 @@ class AgentConfig(_Section):
     """0 (default, the paper's): constant learning rates. N > 0: each network's learning rate falls linearly
     from ``actor_lr`` / ``critic_lr`` to ``lr_final_fraction`` of it over that network's own first N optimiser
     steps, and stays there: a run's last evaluations then come from a policy that has stopped moving. A run
-    makes ``total_env_steps / env.num_envs * train.updates_per_iteration`` updates; in one update each DARC
+    makes ``ceil(total_env_steps / (chunk_iterations * env.num_envs)) * chunk_iterations *
+    updates_per_iteration`` updates (whole chunks; ``darcjax.trainer.agent_updates``); in one update each DARC
     and DDPG network steps once, TD3's actor once every ``policy_delay`` updates (its critics once), and
     DA-DDPG's one critic twice (its actors once). PPO (the ``ppo`` section) does not read it. For DARC and
     DDPG, ``python -m darcjax.train`` notes when N differs from the run's updates."""

@@ -200,8 +200,8 @@ def _check_resume_fits(run_dir: Path, tr: Trainer, state: Any) -> None:
 
 
 def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
-    """Log the pools, the data-parallel split and an overwriting pool; returns whether checkpoints hold the
-    pools (``train.checkpoint_pools_max_mb``)."""
+    """Log the pools, the data-parallel split, an overwriting pool and a learning-rate decay that does not
+    span the run; returns whether checkpoints hold the pools (``train.checkpoint_pools_max_mb``)."""
     config, tc = tr.config, tr.config.train
     obs, act = tr.env.observation_size, tr.env.action_size
     pool_mb = poolslib.pool_bytes(config.pools, obs, act) * seeds / 2**20
@@ -221,15 +221,18 @@ def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
             f"{config.pools.ordinary_capacity:,}: the oldest are overwritten from then on (on corridor_3m "
             "that was measured to undo what the policy had learned; see docs/results.md)"
         )
-    decay, updates = config.agent.lr_decay_updates, agent_updates(config)
-    # Only where every network steps once per update (TD3's actor and DA-DDPG's critics do not).
-    if decay and decay != updates and config.agent.algo in ("darc", "ddpg"):
-        # The decay's length is counted in optimiser steps, not tied to the run: say when they part.
-        where = (
-            f"reach {config.agent.lr_final_fraction:g} of their start after {decay:,} and stay there"
-            if decay < updates
-            else f"end {updates / decay:.0%} of the way down"
-        )
+    ac = config.agent
+    decay, updates, final = ac.lr_decay_updates, agent_updates(config), ac.lr_final_fraction
+    # Only where every network steps once per update (TD3's actor and DA-DDPG's critics do not), and only for
+    # a decay that changes the rates. Its length is counted in optimiser steps, not tied to the run.
+    if decay and decay != updates and final != 1.0 and ac.algo in ("darc", "ddpg"):
+        if decay < updates:
+            where = (
+                f"reach {final:g} x their start after {decay:,} updates and stay there for the last "
+                f"{updates - decay:,}"
+            )
+        else:
+            where = f"end the run at {1 - (1 - final) * updates / decay:.3g} x their start, not at {final:g}"
         log(
             f"note: agent.lr_decay_updates is {decay:,} and the run makes {updates:,} updates per seed: the "
             f"learning rates {where} (set agent.lr_decay_updates={updates} to decay over the whole run)"

@@ -81,6 +81,20 @@ def test_last_averages_that_many_evaluations_per_seed(tmp_path):
     assert e.value.code == 2
 
 
+def test_a_seed_without_values_and_a_last_longer_than_the_run(tmp_path, capsys):
+    # seed 1 never logs the key: its best, range and crossing are missing ("-" in the table); --last 5 over
+    # seed 0's three evaluations takes all three (range 0.9 - 0.2)
+    a = _rows({0: [(100, 0.2), (200, 0.9), (300, 0.5)], 1: [(100, NAN), (200, NAN), (300, NAN)]})
+    _write(tmp_path / "a", a)
+    out = tmp_path / "t.json"
+    assert compare.main([str(tmp_path / "a"), "--last", "5", "--json", str(out)]) == 0
+    (t,) = json.loads(out.read_text())
+    assert t["per_seed_last_range"][0] == pytest.approx(0.7) and t["per_seed_best"][0] == pytest.approx(0.9)
+    assert t["per_seed_env_steps"] == [200, None] and t["per_seed_wall_s"] == [pytest.approx(2.0), None]
+    assert t["per_seed_best"][1] != t["per_seed_best"][1]  # NaN
+    assert "| 200, - | 2.0, - | 0.900, - | 0.700, - |" in capsys.readouterr().out
+
+
 def test_bad_folder_and_labels(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         compare.main([str(tmp_path / "missing")])

@@ -1,6 +1,7 @@
 """The policy shipped in ``darcjax/policies/general``: its files load in both runtimes and agree with each
 other and with darcjax's own acting rule, its config is the one ``configs/general.yaml`` gives with the run's
-host-memory and pool overrides, and its README's table is its held-out JSON, of the checkpoint it was exported from."""
+host-memory and pool overrides, and its README's table is its held-out JSON, of the checkpoint it was
+exported from."""
 
 import json
 import re
@@ -54,10 +55,10 @@ def test_the_shipped_weights_act_as_darcjax_acts():
     np.testing.assert_allclose(got, want, atol=1e-5)
 
 
-def test_its_config_is_what_configs_general_gives_with_the_runs_memory_limit():
+def test_its_config_is_what_configs_general_gives_with_the_runs_overrides():
     shipped_cfg = cfglib.load(FOLDER / "config.yaml")
     # The run's overrides: the host-memory guard for its three seeds' pools, which changes no learning, and
-    # an ordinary pool 24,160 rows short of the whole run, which filled only after the exported checkpoint.
+    # an ordinary pool 24,160 rows short of the whole run, which overflowed only after the exported checkpoint.
     want = ["pools.max_memory_gb=40", "pools.ordinary_capacity=12100000"]
     assert shipped_cfg == cfglib.load(ROOT / "configs" / "general.yaml", want)
     spec_steps = json.loads((FOLDER / "policy.json").read_text())["source"]["env_steps"]

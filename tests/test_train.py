@@ -278,13 +278,13 @@ def test_a_pool_smaller_than_the_run_is_pointed_out():
 
 
 def test_a_learning_rate_decay_that_does_not_span_the_run_is_pointed_out():
-    # TINY with 2 updates per iteration: 4 chunks x 5 iterations x 2 = 40 updates per seed, and each critic
-    # and actor of DARC takes one optimiser step per update: read back from the optimisers' step counts
-    # after a whole run.
+    # TINY with 2 updates per iteration and 90 env steps: chunks of 5 iterations x 4 envs = 20 steps, so 5
+    # whole chunks (not 90 / 4 = 22.5 iterations) and 5 x 5 x 2 = 50 updates per seed; each critic and actor
+    # of DARC takes one optimiser step per update: read back from the optimisers' step counts after a run.
     from darcjax.trainer import agent_updates, make_train, make_trainer, seed_keys
 
-    u2 = "train.updates_per_iteration=2"
-    cfg = tiny(u2, "agent.lr_decay_updates=40")
+    run = ["train.updates_per_iteration=2", "train.total_env_steps=90"]
+    cfg = tiny(*run, "agent.lr_decay_updates=50")
     state, _ = jax.jit(make_train(cfg))(seed_keys(0, 1))
     counts = [
         int(leaf[0])
@@ -292,18 +292,23 @@ def test_a_learning_rate_decay_that_does_not_span_the_run_is_pointed_out():
         for path, leaf in jax.tree_util.tree_leaves_with_path(getattr(state.agent, name))
         if jax.tree_util.keystr(path).endswith(".count")
     ]
-    assert len(counts) == 8 and set(counts) == {40} == {agent_updates(cfg)}
+    assert len(counts) == 8 and set(counts) == {50} == {agent_updates(cfg)}
 
     def notes(*extra):
         lines = []
-        train._describe(make_trainer(tiny(u2, *extra)), 1, lines.append)
+        train._describe(make_trainer(tiny(*run, *extra)), 1, lines.append)
         return [x for x in lines if "lr_decay_updates" in x]
 
-    assert notes("agent.lr_decay_updates=40") == [] and notes() == []
+    assert notes("agent.lr_decay_updates=50") == [] and notes() == []
     (short,) = notes("agent.lr_decay_updates=10", "agent.lr_final_fraction=0.1")
-    assert "is 10 and the run makes 40 updates" in short and "reach 0.1 of their start after 10" in short
-    (long,) = notes("agent.lr_decay_updates=160")
-    assert "end 25% of the way down" in long and "agent.lr_decay_updates=40 " in long
+    assert "is 10 and the run makes 50 updates" in short
+    assert "reach 0.1 x their start after 10 updates and stay there for the last 40" in short
+    # 200 updates of decay to 0 over a run of 50: the rates end at 1 - 50 / 200 of their start
+    (long,) = notes("agent.lr_decay_updates=200")
+    assert "end the run at 0.75 x their start, not at 0" in long and "agent.lr_decay_updates=50 " in long
+    # a "decay" to the start changes nothing; TD3's actors step every second update, so no count applies
+    assert notes("agent.lr_decay_updates=10", "agent.lr_final_fraction=1.0") == []
+    assert notes("agent.lr_decay_updates=10", "agent.algo=td3") == []
 
 
 def test_an_infinite_threshold_is_not_a_fault(tmp_path):

@@ -9,9 +9,9 @@ env:
   num_envs: 64
 agent:
   batch_size: 256
-  # Not general.yaml's 1.0: the runs of docs/results.md at this scale were without the penalty, and one seed
-  # with it ("A larger collision penalty, or the action penalty") gained on the procedural set (0.801
-  # against 0.772) and lost on the held-out corridors.
+  # Not general.yaml's 1.0: the runs of docs/results.md at this scale were without the penalty. One seed with
+  # it ("A larger collision penalty, or the action penalty") gained on the procedural set (0.801 / 0.826 at
+  # its best / last checkpoint, against 0.772) and on corridor_2m_test, and collided more on the 3 m corridors.
   action_penalty: 0.0
 pools:
   ordinary_capacity: 1020000  # holds the whole run (1,010,240 transitions with the warm-up)
