@@ -12,6 +12,20 @@ from pathlib import Path
 from typing import NoReturn
 
 
+def out_of_memory(err: BaseException) -> str | None:
+    """What to say of a device out-of-memory error (XLA's ``RESOURCE_EXHAUSTED``) instead of its trace: the
+    error's first line and what to change. None for any other error."""
+    text = str(err).strip()
+    if "RESOURCE_EXHAUSTED" not in text:
+        return None
+    return (
+        f"the device ran out of memory ({text.splitlines()[0][:300]}). JAX preallocates 75% of a GPU's "
+        "memory in each process: runs side by side on one card need a share each "
+        "(XLA_PYTHON_CLIENT_MEM_FRACTION=0.3 for three); otherwise fewer seeds, environments, episodes or "
+        "pool rows (pools.ordinary_capacity)"
+    )
+
+
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line, ``PROG: error: MESSAGE``, and exit status 2."""
 

@@ -26,6 +26,7 @@ set's figures under ``sets`` (with its ``per_seed`` figures).
 from __future__ import annotations
 
 import json
+import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -283,6 +284,16 @@ def _report(title: str, result: dict, table: str, json_path: str | None) -> None
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except jax.errors.JaxRuntimeError as e:
+        if (why := cli.out_of_memory(e)) is None:
+            raise
+        print(f"python -m darcjax.evaluate: error: {why}", file=sys.stderr)
+        return 1
+
+
+def _main(argv: list[str] | None) -> int:
     p = cli.Parser(prog="python -m darcjax.evaluate", description=__doc__.split("\n\n")[0])
     p.add_argument("--run", required=True, help="run folder written by python -m darcjax.train")
     where = p.add_mutually_exclusive_group()

@@ -663,6 +663,15 @@ def _main(cfg: Config, run_dir: Path, seeds: int, resume: bool) -> int:
     except (ResumeError, ConfigError, LayoutError) as e:  # refused before the run folder is written
         print(f"python -m darcjax.train: error: {e}", file=sys.stderr)
         return 2
+    except jax.errors.JaxRuntimeError as e:
+        if (why := cli.out_of_memory(e)) is None:
+            raise
+        print(
+            f"python -m darcjax.train: error: {why}. python -m darcjax.train --resume {run_dir} continues "
+            "from the run's last checkpoint, if one was written",
+            file=sys.stderr,
+        )
+        return 1
     except KeyboardInterrupt:  # outside the chunk loop (set-up, compile, final evaluation): nothing saved now
         print(
             f"interrupted; python -m darcjax.train --resume {run_dir} continues from its last checkpoint "

@@ -234,6 +234,35 @@ def test_a_signal_ignored_from_the_start_stays_ignored_in_the_chunk_loop():
         signal.signal(signal.SIGINT, previous)
 
 
+def test_a_device_out_of_memory_is_a_clear_error_and_other_runtime_errors_are_not_hidden(
+    tmp_path, monkeypatch, capsys, tiny_finished
+):
+    # What XLA raises when a GPU's memory is taken (by another process's preallocation, say).
+    def oom(*a, **k):
+        raise jax.errors.JaxRuntimeError(
+            "RESOURCE_EXHAUSTED: Out of memory while trying to allocate 7 bytes."
+        )
+
+    monkeypatch.setattr(train, "run", oom)
+    assert train._main(tiny(), tmp_path / "r", 1, False) == 1
+    err = capsys.readouterr().err
+    assert "ran out of memory (RESOURCE_EXHAUSTED: Out of memory while trying to allocate 7 bytes.)" in err
+    assert "XLA_PYTHON_CLIENT_MEM_FRACTION" in err and f"--resume {tmp_path / 'r'}" in err
+    # evaluate says the same of its own
+    from darcjax import evaluate
+
+    monkeypatch.setattr(evaluate, "_evaluate", oom)
+    assert evaluate.main(["--run", str(tiny_finished)]) == 1
+    assert "ran out of memory (RESOURCE_EXHAUSTED" in capsys.readouterr().err
+
+    def other(*a, **k):
+        raise jax.errors.JaxRuntimeError("INTERNAL: something else")
+
+    monkeypatch.setattr(train, "run", other)
+    with pytest.raises(jax.errors.JaxRuntimeError, match="INTERNAL"):
+        train._main(tiny(), tmp_path / "r", 1, False)
+
+
 def test_an_ignored_sigterm_stays_ignored_through_the_command(monkeypatch):
     seen = []
     monkeypatch.setattr(train, "_main", lambda *a: seen.append(signal.getsignal(signal.SIGTERM)) or 0)
