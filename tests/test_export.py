@@ -9,6 +9,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from _scripts import run_script
 from _tiny import TINY as TINY_RUN
 
 from darcjax import __version__
@@ -327,25 +328,9 @@ def test_sim_to_sim_torch_loop_reproduces_the_jax_rollout(exported):
 
 
 def test_sim_to_sim_script(exported):
-    r = subprocess.run(
-        [
-            sys.executable,
-            "benchmarks/sim_to_sim.py",
-            "--export",
-            str(exported),
-            "--arena",
-            "open",
-            "--episodes",
-            "2",
-            "--max-steps",
-            "10",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    lines = run_script(
+        "sim_to_sim.py", "--export", str(exported), "--arena", "open", "--episodes", "2", "--max-steps", "10"
     )
-    assert r.returncode == 0, r.stderr
-    lines = r.stdout.strip().splitlines()
     assert len(lines) == 1, "stdout holds only the JSON line (no library notices)"
     out = json.loads(lines[0])
     assert set(out) >= {"torch_success_rate", "jax_success_rate", "episodes"} and out["episodes"] == 2

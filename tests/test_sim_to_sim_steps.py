@@ -10,6 +10,7 @@ from pathlib import Path
 import jax
 import numpy as np
 import pytest
+from _scripts import run_script
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -113,27 +114,12 @@ def test_the_script_uses_sim_to_sims_tasks():
     """The script's JAX rollout and torch episodes are sim_to_sim's (same reset keys): its largest return
     difference is the one sim_to_sim reports on the same tasks."""
     import json
-    import subprocess
 
     from darcjax.export import sim_to_sim
 
-    r = subprocess.run(
-        [
-            sys.executable,
-            "benchmarks/sim_to_sim_steps.py",
-            "--arena",
-            "open",
-            "--episodes",
-            "3",
-            "--max-steps",
-            "40",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    out = json.loads(
+        run_script("sim_to_sim_steps.py", "--arena", "open", "--episodes", "3", "--max-steps", "40")[-1]
     )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["export"] == "general" and out["arena"] == "open" and out["episodes"] == 3
     ref = sim_to_sim(resolve("general"), "open", 3, 0, max_steps=40)
     assert out["steps"] == sum(ref["torch"]["length"])

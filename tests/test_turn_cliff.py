@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
 import jax.numpy as jnp
+from _scripts import run_script
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -37,23 +37,9 @@ def test_a_spinning_robot_pays_the_sharp_price_once_at_full_rate():
 
 
 def test_the_script_prints_its_counts():
-    r = subprocess.run(
-        [
-            sys.executable,
-            "benchmarks/turn_cliff.py",
-            "--arena",
-            "open",
-            "--episodes",
-            "3",
-            "--max-steps",
-            "30",
-        ],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
+    out = json.loads(
+        run_script("turn_cliff.py", "--arena", "open", "--episodes", "3", "--max-steps", "30")[-1]
     )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["export"] == "general" and out["arena"] == "open" and out["episodes"] == 3
     assert 0 < out["steps"] <= 3 * 30
     assert out["sharp_steps"] <= out["full_rate_steps"] <= out["steps"]
