@@ -51,11 +51,6 @@ def per_seed_crossings(rows: Sequence[Mapping[str, Any]], key: str, threshold: f
     ]
 
 
-def per_seed_steps(rows: Sequence[Mapping[str, Any]], key: str, threshold: float) -> list[int | None]:
-    """Each seed's first env steps with ``key >= threshold`` (None: never), in increasing seed order."""
-    return [t["env_steps"] for t in per_seed_crossings(rows, key, threshold)]
-
-
 def compare(
     runs: Mapping[str, Sequence[Mapping[str, Any]]],
     key: str = "eval_success_rate",
@@ -67,10 +62,11 @@ def compare(
     ci_seed: int = 0,
 ) -> list[dict[str, Any]]:
     """One dict per labelled run: :func:`darcjax.analysis.time_to_threshold` of the seed mean, plus
-    ``seeds``, ``per_seed_env_steps`` and ``per_seed_wall_s`` (:func:`per_seed_crossings`), ``seeds_reached`` (how many of them reach
-    the threshold) and :func:`darcjax.analysis.per_seed_summary` over the last ``last`` evaluations; with
-    ``ci`` (a level), ``bootstrap`` (:func:`darcjax.analysis.bootstrap_seeds`); with ``baseline`` (a label of
-    ``runs``), ``vs_baseline`` (:func:`darcjax.analysis.bootstrap_ratio`, at level ``ci`` or 0.95)."""
+    ``seeds``, ``per_seed_env_steps`` and ``per_seed_wall_s`` (:func:`per_seed_crossings`),
+    ``seeds_reached`` (how many of them reach the threshold) and :func:`darcjax.analysis.per_seed_summary`
+    over the last ``last`` evaluations; with ``ci`` (a level), ``bootstrap``
+    (:func:`darcjax.analysis.bootstrap_seeds`); with ``baseline`` (a label of ``runs``), ``vs_baseline``
+    (:func:`darcjax.analysis.bootstrap_ratio`, at level ``ci`` or 0.95)."""
     if baseline is not None and baseline not in runs:
         raise ValueError(f"baseline {baseline!r} is not one of the runs ({', '.join(runs)})")
     boot = {"key": key, "threshold": threshold, "resamples": resamples, "seed": ci_seed}
