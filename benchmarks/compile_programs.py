@@ -4,7 +4,7 @@ One JSON line: for init, warm-up, one chunk and the evaluation, the seconds of t
 (``trace_s``), of XLA's compile (``compile_s``) and the lowered program's size (``hlo_mb``, MB of StableHLO
 text, constants included). The persistent compilation cache is off, so every figure is a cold compile.
 ``python -m darcjax.train`` compiles the four side by side, so its "compiled in" line is about the slowest of
-them, not the sum.
+them, not the sum. XLA's flags are the commands' (:mod:`darcjax.xla_flags`), and the line gives them.
 
     python benchmarks/compile_programs.py --config configs/corridor_3m.yaml
     python benchmarks/compile_programs.py --config configs/general.yaml --programs init evaluate
@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import jax
 import numpy as np
 
-from darcjax import __version__
+from darcjax import __version__, xla_flags
 from darcjax import config as cfglib
 from darcjax.train import compiled
 from darcjax.trainer import make_trainer
@@ -33,6 +34,7 @@ def main() -> None:
     p.add_argument("--programs", nargs="+", choices=PROGRAMS, default=list(PROGRAMS))
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     a = p.parse_args()
+    xla_flags.apply()  # as the commands do
     jax.config.update("jax_enable_compilation_cache", False)
     cfg = cfglib.load(a.config, a.set)
     t0 = time.perf_counter()
@@ -54,6 +56,7 @@ def main() -> None:
         "device": str(jax.devices()[0].device_kind),
         "darcjax": __version__,
         "jax": jax.__version__,
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
         "build_s": round(build_s, 2),
     }
     for name in a.programs:

@@ -13,7 +13,8 @@ Prints one JSON line per (num_envs, batch, seeds, data_parallel) cell: env steps
 chunk's seconds, and a profile of one iteration from two programs of the same cell: the full chunk, and the
 same chunk without learning (``updates_per_iteration`` 0: act, step, store, re-partition). ``env_share`` is
 the second's time over the first's; ``bound`` names the part that takes most of the iteration (``learn``: the
-U updates; ``env``: acting, stepping and storing). Compile time is excluded from the rates.
+U updates; ``env``: acting, stepping and storing). Compile time is excluded from the rates. XLA's flags are
+the commands' (:mod:`darcjax.xla_flags`), and each line gives them.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
+import os
 import time
 from collections.abc import Callable
 
@@ -29,6 +31,7 @@ import mujoco
 from _compile import add_workers_option, timed_rows
 
 from darcjax import config as cfglib
+from darcjax import xla_flags
 from darcjax.train import compiled, place_state
 from darcjax.trainer import make_trainer, seed_keys
 
@@ -111,6 +114,7 @@ def main() -> None:
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     add_workers_option(p)
     a = p.parse_args()
+    xla_flags.apply()  # as the commands do
     cells = []
     grid = itertools.product(_ints(a.num_envs), _ints(a.batch_sizes), _ints(a.seeds), _ints(a.data_parallel))
     for n, b, s, d in grid:
@@ -118,7 +122,7 @@ def main() -> None:
         over += [f"train.data_parallel={d}"] if d else []
         cells.append(cell(cfglib.load(a.config, over), s or 1, a.chunks))
     for row in timed_rows(cells, a.compile_workers):
-        print(json.dumps(row), flush=True)
+        print(json.dumps({**row, "xla_flags": os.environ.get("XLA_FLAGS", "")}), flush=True)
 
 
 if __name__ == "__main__":

@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from darcjax import cli, compile_cache
+from darcjax import cli, compile_cache, xla_flags
 from darcjax import config as cfglib
 from darcjax.config import Config, ConfigError
 
@@ -48,6 +48,7 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list
     compile_cache.add_option(p)
     a = p.parse_args(argv)
     compile_cache.configure(a)
+    xla_flags.apply()
     try:
         cfg = cfglib.load(a.config, a.set)
     except ConfigError as e:

@@ -36,7 +36,7 @@ import jax
 import numpy as np
 import yaml
 
-from darcjax import cli, compile_cache, memory, program_cache
+from darcjax import cli, compile_cache, memory, program_cache, xla_flags
 from darcjax.config import ARENAS, Config, ConfigError
 from darcjax.env.families import HELDOUT_SUITE
 from darcjax.evaluation import (
@@ -314,6 +314,7 @@ def _main(argv: list[str] | None) -> int:
     t0 = time.perf_counter()
     a = p.parse_args(argv)
     compile_cache.configure(a)
+    xla_flags.apply()
 
     def started() -> None:
         # What a warm cache shortens: restore, trace, compile or cache read (the imports come before t0).

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from darcjax import __version__, cli, compile_cache
+from darcjax import __version__, cli, compile_cache, xla_flags
 from darcjax.config import AgentConfig, Config, ConfigError
 from darcjax.deploy import spec as speclib
 from darcjax.deploy.spec import (
@@ -385,6 +385,7 @@ def main(argv: list[str] | None = None) -> int:
     compile_cache.add_option(p)
     a = p.parse_args(argv)
     compile_cache.configure(a)
+    xla_flags.apply()
     if a.checkpoint not in ("best", "last") and not a.checkpoint.isdigit():
         p.error(f"--checkpoint must be best, last or an env-step number (got {a.checkpoint!r})")
     if (why := cli.folder_problem(a.out)) is not None:

@@ -26,7 +26,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from darcjax import __version__, cli, compile_cache, demonstrations, ppo_train
+from darcjax import __version__, cli, compile_cache, demonstrations, ppo_train, xla_flags
 from darcjax import config as cfglib
 from darcjax.algo import pools as poolslib
 from darcjax.checkpoints import CheckpointError, Checkpoints
@@ -554,6 +554,7 @@ def parse_args(argv: list[str] | None) -> tuple[Config, Path, int, bool]:
     compile_cache.add_option(p)
     a = p.parse_args(argv)
     compile_cache.configure(a)
+    xla_flags.apply()
     if a.resume:
         if a.config or a.set or a.out or a.seeds or a.data_parallel is not None:
             p.error(

@@ -25,6 +25,12 @@ if not XLA_DEFAULT:
 import jax  # noqa: E402
 import pytest  # noqa: E402
 
+from darcjax import xla_flags  # noqa: E402
+
+# The commands' XLA flags in this process too (before its first computation), so that the programs it
+# compiles and those of the command-line runs it starts share cache entries (XLA_FLAGS is in their key).
+xla_flags.apply()
+
 CACHE = Path(os.environ.get("DARCJAX_TEST_JAX_CACHE", Path(tempfile.gettempdir()) / "darcjax-test-jax-cache"))
 CACHE.mkdir(parents=True, exist_ok=True)
 os.environ["JAX_COMPILATION_CACHE_DIR"] = str(CACHE)
