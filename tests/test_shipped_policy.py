@@ -57,9 +57,8 @@ def test_the_shipped_weights_act_as_darcjax_acts():
 
 def test_its_config_is_what_configs_general_gives_with_the_runs_overrides():
     shipped_cfg = cfglib.load(FOLDER / "config.yaml")
-    # The run's overrides: the host-memory guard for its three seeds' pools, which changes no learning, and
-    # an ordinary pool 24,160 rows short of the whole run, which overflowed only after the exported checkpoint.
-    want = ["pools.max_memory_gb=40", "pools.ordinary_capacity=12100000"]
+    # The run's one override: the host-memory guard for its three seeds' pools, which changes no learning.
+    want = ["pools.max_memory_gb=40"]
     assert shipped_cfg == cfglib.load(ROOT / "configs" / "general.yaml", want)
     spec_steps = json.loads((FOLDER / "policy.json").read_text())["source"]["env_steps"]
     assert spec_steps <= shipped_cfg.pools.ordinary_capacity

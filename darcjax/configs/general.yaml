@@ -4,11 +4,12 @@
 # jittered), evaluated during training on the procedural held-out set (1,000 layouts from seeds reserved
 # for evaluation, one episode each). After training:
 #   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
-# Sized for one GPU (pools ~3.4 GB). The batch size, updates per iteration and learning rates below are a
-# starting point chosen by the replay ratio (8 sampled rows per stored transition; corridor_3m.yaml has 16),
-# not tuned. The action penalty is measured (docs/results.md, "general.yaml with the action penalty"), at
-# the one run length tried with it, 12M steps: 3 seeds took 101 s of training on one H100, and seed 2 is the
-# shipped `general` policy (darcjax/policies/general/README.md; that run's ordinary pool held 12.1M rows).
+# Sized for one GPU (pools ~7.6 GB a seed). The batch size, updates per iteration and learning rates
+# below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;
+# corridor_3m.yaml has 16), not tuned. The action penalty is measured (docs/results.md, "general.yaml with
+# the action penalty"), and so are the 30M steps with both learning rates decaying to zero ("general.yaml
+# for 30M steps, learning rates decaying to zero"): 3 seeds took 255 s of training on one H100, and seed 2
+# is the shipped `general` policy (darcjax/policies/general/README.md).
 base: corridor_3m.yaml
 env:
   arena: mix
@@ -28,11 +29,17 @@ agent:
   # Not the paper's loss: + 1.0 * mean |pi(s)|^2 (as corridor_3m_fast.yaml). One H100, 3 seeds: held-out
   # procedural success 0.872 against 0.845 without it (20M steps then), corridor_2m 0.943 against 0.867.
   action_penalty: 1.0
+  # Not the paper's constant rates: both fall linearly to 0 over the run's 117,200 cross updates (293
+  # chunks of 25 iterations of 16), as corridor_3m_fast.yaml's do. One H100, 3 seeds, 30M steps with it:
+  # corridor_2m_test 0.898 and corridor_2m 0.967, against 0.769 and 0.943 for 12M steps at constant rates;
+  # the procedural held-out set 0.879 against 0.872. Change it with the run length (train says so).
+  lr_decay_updates: 117200
+  lr_final_fraction: 0.0
 pools:
-  ordinary_capacity: 12200000  # holds the whole run (12.12M transitions with the warm-up), as corridor_3m.yaml does
+  ordinary_capacity: 30100000  # holds the whole run (30.04M transitions with the warm-up), as corridor_3m.yaml does
   excellent_capacity: 2000000
 train:
-  total_env_steps: 12000000  # without the penalty the held-out success levelled from about 7M of 20M steps
+  total_env_steps: 30000000  # the procedural held-out success levels near 0.88 from about 14M steps
   warmup_transitions: 40960
   updates_per_iteration: 16  # to be tuned on a GPU
   chunk_iterations: 25

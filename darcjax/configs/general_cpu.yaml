@@ -12,6 +12,7 @@ agent:
   actor_hidden: [32, 32]
   critic_hidden: [32, 32]
   batch_size: 32
+  lr_decay_updates: 0  # constant rates: general.yaml's decay spans its own 30M-step run
 pools:
   ordinary_capacity: 2000
   excellent_capacity: 500

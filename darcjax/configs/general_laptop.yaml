@@ -13,6 +13,7 @@ agent:
   # it ("A larger collision penalty, or the action penalty") gained on the procedural set (0.801 / 0.826 at
   # its best / last checkpoint, against 0.772) and on corridor_2m_test, and collided more on the 3 m corridors.
   action_penalty: 0.0
+  lr_decay_updates: 0  # constant rates: general.yaml's decay spans its own 30M-step run
 pools:
   ordinary_capacity: 1020000  # holds the whole run (1,010,240 transitions with the warm-up)
   excellent_capacity: 200000

@@ -78,7 +78,7 @@ agent:
   activation: relu
   actor_lr: 0.0001
   critic_lr: 0.001
-  lr_decay_updates: 0
+  lr_decay_updates: 117200
   lr_final_fraction: 0.0
   tau: 0.005
   gamma: 0.99
@@ -93,7 +93,7 @@ agent:
   batch_size: 1024
   compute_dtype: float32
 pools:
-  ordinary_capacity: 12100000
+  ordinary_capacity: 30100000
   excellent_capacity: 2000000
   excellent_quantile: 0.1
   mix_ratio: 0.7
@@ -104,7 +104,7 @@ pools:
   max_memory_gb: 40.0
 train:
   seed: 0
-  total_env_steps: 12000000
+  total_env_steps: 30000000
   warmup_transitions: 40960
   updates_per_iteration: 16
   chunk_iterations: 25
