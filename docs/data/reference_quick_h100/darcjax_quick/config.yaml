@@ -1,0 +1,147 @@
+env:
+  arena: open
+  robot: waffle
+  num_envs: 64
+  control_dt: 0.1
+  substeps: 1
+  max_steps: 1000
+  lidar_beams: 24
+  lidar_fov: 3.141592653589793
+  lidar_min_range: 0.12
+  lidar_max_range: 3.5
+  lidar_backend: mjx
+  lidar_noise: 0.01
+  beam_dropout: 0.0
+  wheel_speed_scale:
+  - 1.0
+  - 1.0
+  acceleration_scale:
+  - 1.0
+  - 1.0
+  control_latency: 0
+  goal_radius: 0.5
+  collision_distance: 0.2
+  collision_rule: clearance
+  max_angular_velocity: 0.6
+  fixed_linear_velocity: null
+  linear_acceleration: 2.5
+  angular_acceleration: 3.2
+  contacts: null
+  base_dynamics: null
+  obstacle_jitter: 0.0
+  random_layouts: 1024
+  mix:
+    corridor: 0.4
+    rooms: 0.3
+    corridor_3m: 0.15
+    corridor_2m: 0.15
+  mix_layouts: 4096
+  mix_jitter: 0.3
+  heldout_layouts: 1000
+  bank_cache: true
+  grid_resolution: null
+  goal_clearance: 0.35
+  start_variants: 256
+  goal_candidates: 256
+  layout_seed: 0
+  start_yaw: null
+  start_offset:
+  - 0.0
+  - 0.0
+  goal_distance: null
+reward:
+  goal_reward: 400.0
+  progress_gain: 420.0
+  turn_straight_below: 0.1
+  turn_sharp_from: 0.6
+  turn_straight_penalty: -0.5
+  turn_mild_penalty: -2.0
+  turn_sharp_penalty: -100.0
+  collision_penalty: -200.0
+  clearance_gain: 20.0
+  oscillation_gain: 5.0
+  oscillation_threshold: 0.6
+  speed_gain: 10.0
+  speed_threshold: 0.2
+  slow_penalty: -2.0
+agent:
+  algo: darc
+  actor_hidden:
+  - 300
+  - 400
+  - 400
+  critic_hidden:
+  - 300
+  - 400
+  - 400
+  - 400
+  activation: relu
+  actor_lr: 0.0001
+  critic_lr: 0.001
+  lr_decay_updates: 0
+  lr_final_fraction: 0.0
+  tau: 0.005
+  gamma: 0.99
+  critic_regularization: 0.01
+  q_weight: 0.1
+  target_noise: 0.2
+  target_noise_clip: 0.5
+  exploration_noise: 0.1
+  exploration_noise_max: null
+  action_penalty: 0.0
+  policy_delay: 2
+  batch_size: 256
+  compute_dtype: float32
+pools:
+  ordinary_capacity: 320000
+  excellent_capacity: 100000
+  excellent_quantile: 0.1
+  mix_ratio: 0.7
+  repartition_every: 100
+  demonstrations: null
+  demonstrations_into: excellent
+  pin_demonstrations: true
+  max_memory_gb: 16.0
+train:
+  seed: 0
+  total_env_steps: 300000
+  warmup_transitions: 10000
+  updates_per_iteration: 2
+  chunk_iterations: 100
+  eval_every: 25600
+  eval_arena: open
+  eval_envs: 256
+  eval_episodes: 256
+  checkpoint_every: 51200
+  keep_checkpoints: 3
+  checkpoint_pools_max_mb: 2048.0
+  data_parallel: 1
+planner:
+  resolution: 0.1
+  lethal_clearance: 0.1
+  inflation_margin: 0.25
+  inflation_cost: 10.0
+  max_sweeps: 64
+  lookahead: 0.8
+  min_lookahead: 0.2
+  heading_gain: 1.5
+  turn_margin: 0.95
+  turn_in_place_angle: 0.9
+  slow_clearance: 0.4
+  min_speed_fraction: 0.3
+  safety_margin: 0.03
+  safety_horizon: 0.2
+  stuck_steps: 30
+  stuck_progress: 0.05
+  recovery_steps: 15
+ppo:
+  learning_rate: 0.0003
+  entropy_cost: 0.01
+  unroll_length: 20
+  batch_size: 256
+  num_minibatches: 8
+  num_updates_per_batch: 4
+  reward_scaling: 0.01
+  clipping_epsilon: 0.2
+  gae_lambda: 0.95
+  max_grad_norm: 1.0
