@@ -45,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
 
     env = make_eval_env(cfg, cfg.env.arena)
     obs = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(a.seed), a.observations)).obs
-    nets = make_agent(cfg.agent, obs.shape[-1], env.action_size).networks
+    nets = make_agent(cfg.agent_config(), obs.shape[-1], env.action_size).networks
     for s in range(seeds):
         state = jax.tree.map(lambda x, s=s: x[s], agent_state)
         for i, actor in enumerate(state.actors):

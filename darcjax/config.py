@@ -358,15 +358,18 @@ class AgentConfig(_Section):
     activation: Literal["relu", "tanh", "elu", "gelu", "silu"] = "relu"
     actor_lr: Positive = 1e-4
     critic_lr: Positive = 1e-3
-    lr_decay_updates: Annotated[int, Field(ge=0)] = 0
-    """0 (default, the paper's): constant learning rates. N > 0: each network's learning rate falls linearly
+    lr_decay_updates: Annotated[int, Field(ge=0)] | Literal["run"] = 0
+    """0 (default, the paper's): constant learning rates. ``run`` (DARC and DDPG): a decay over the run's own
+    updates, whatever its length (:meth:`Config.agent_config` gives the count). N > 0: each network's learning
+    rate falls linearly
     from ``actor_lr`` / ``critic_lr`` to ``lr_final_fraction`` of it over that network's own first N optimiser
     steps, and stays there: a run's last evaluations then come from a policy that has stopped moving. A run
     makes ``ceil(total_env_steps / (chunk_iterations * env.num_envs)) * chunk_iterations *
     updates_per_iteration`` updates (whole chunks; ``darcjax.trainer.agent_updates``); in one update each DARC
     and DDPG network steps once, TD3's actor once every ``policy_delay`` updates (its critics once), and
-    DA-DDPG's one critic twice (its actors once). PPO (the ``ppo`` section) does not read it. For DARC and
-    DDPG, ``python -m darcjax.train`` notes when N differs from the run's updates."""
+    DA-DDPG's one critic twice (its actors once), which is why ``run`` is refused for them. PPO (the ``ppo``
+    section) does not read it. For DARC and DDPG, ``python -m darcjax.train`` notes when N differs from the
+    run's updates."""
     lr_final_fraction: Fraction = 0.0
     """The learning rates after ``lr_decay_updates`` steps, as a fraction of their start (only read when
     ``lr_decay_updates`` > 0)."""
@@ -411,6 +414,11 @@ class AgentConfig(_Section):
             raise ValueError(
                 f"agent.exploration_noise_max {self.exploration_noise_max} is below agent.exploration_noise "
                 f"{self.exploration_noise}; it must be at least that (the first environment's noise)"
+            )
+        if self.lr_decay_updates == "run" and self.algo in ("td3", "da_ddpg"):
+            raise ValueError(
+                f"agent.lr_decay_updates 'run' counts the run's updates, but {self.algo}'s networks do not all "
+                "step once per update; give it a number of optimiser steps (see its docstring)"
             )
         if self.algo == "ppo":  # Brax's PPO trains with its own loss and noise: a set field would do nothing
             unread = {
@@ -646,6 +654,21 @@ class Config(_Section):
                 "counter holds; split the run or lower train.total_env_steps"
             )
         return self
+
+    def agent_updates(self) -> int:
+        """Updates one seed's run makes (cross updates for DARC): ``train.updates_per_iteration`` in every
+        iteration of its whole chunks, ``ceil(total_env_steps / (chunk_iterations * env.num_envs))`` of
+        them; the warm-up makes none."""
+        tc = self.train
+        chunks = math.ceil(tc.total_env_steps / (tc.chunk_iterations * self.env.num_envs))
+        return chunks * tc.chunk_iterations * tc.updates_per_iteration
+
+    def agent_config(self) -> AgentConfig:
+        """The agent section as the agent is built from it: ``lr_decay_updates: run`` replaced by
+        :meth:`agent_updates` (the rest as given)."""
+        if self.agent.lr_decay_updates != "run":
+            return self.agent
+        return self.agent.model_copy(update={"lr_decay_updates": self.agent_updates()})
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dict (tuples as lists) suitable for YAML."""

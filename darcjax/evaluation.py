@@ -234,7 +234,7 @@ def make_evaluator(config: Config, perturb: Mapping[str, object] | None = None) 
     :func:`make_eval_env` with ``perturb`` on top; on a procedural bank the episodes sweep its layouts in
     order."""
     eval_env = make_eval_env(config, config.train.eval_arena or config.env.arena, perturb)
-    agent = make_agent(config.agent, eval_env.observation_size, eval_env.action_size)
+    agent = make_agent(config.agent_config(), eval_env.observation_size, eval_env.action_size)
     rollout = make_rollout(eval_env, agent, config.train.eval_envs, sweep=eval_env.procedural)
     return Evaluator(config, eval_env, agent, rollout)
 

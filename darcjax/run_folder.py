@@ -214,7 +214,7 @@ def load_checkpoint(
     """
     run_dir = Path(run_dir)
     cfg, seeds = read_run(run_dir)
-    agent = make_agent(cfg.agent, observation_size(cfg.env), 2)
+    agent = make_agent(cfg.agent_config(), observation_size(cfg.env), 2)
     # Shapes alone (running the init eagerly costs seconds of dispatch), placed on the first local device so
     # that orbax restores device arrays there, as a concrete template would have had it.
     where = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])

@@ -222,9 +222,13 @@ def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
             "that was measured to undo what the policy had learned; see docs/results.md)"
         )
     ac = config.agent
-    decay, updates, final = ac.lr_decay_updates, agent_updates(config), ac.lr_final_fraction
+    decay, updates, final = (
+        config.agent_config().lr_decay_updates,
+        agent_updates(config),
+        ac.lr_final_fraction,
+    )
     # Only where every network steps once per update (TD3's actor and DA-DDPG's critics do not), and only for
-    # a decay that changes the rates. Its length is counted in optimiser steps, not tied to the run.
+    # a decay that changes the rates. A number counts optimiser steps, not the run's (`run` follows it).
     if decay and decay != updates and final != 1.0 and ac.algo in ("darc", "ddpg"):
         if decay < updates:
             where = (

@@ -128,7 +128,7 @@ def make_trainer(
     env = envlib.make(ec.arena, ec, config.reward)
     ev = make_evaluator(config, eval_perturb)
     eval_env = ev.eval_env
-    agent = make_agent(config.agent, env.observation_size, env.action_size, axis)
+    agent = make_agent(config.agent_config(), env.observation_size, env.action_size, axis)
     pools.check_memory(pc, env.observation_size, env.action_size)
     n_envs = ec.num_envs
     warmup_iterations = math.ceil(tc.warmup_transitions / n_envs)
@@ -340,7 +340,7 @@ def agent_updates(config: Config) -> int:
     """Updates one seed's run makes (cross updates for DARC): ``updates_per_iteration`` in every iteration of
     every chunk; the warm-up makes none. Each DARC and DDPG network takes one optimiser step per update
     (``AgentConfig.lr_decay_updates`` gives TD3's and DA-DDPG's)."""
-    return num_chunks(config) * config.train.chunk_iterations * config.train.updates_per_iteration
+    return config.agent_updates()
 
 
 def make_train(

@@ -166,7 +166,13 @@ def test_shipped_configs_keep_the_whole_run_in_the_ordinary_pool(name):
 
 
 @pytest.mark.parametrize(
-    "field", ["agent.action_penalty=0.5", "agent.exploration_noise_max=0.3", "agent.lr_decay_updates=10"]
+    "field",
+    [
+        "agent.action_penalty=0.5",
+        "agent.exploration_noise_max=0.3",
+        "agent.lr_decay_updates=10",
+        "agent.lr_decay_updates=run",
+    ],
 )
 def test_ppo_refuses_the_off_policy_learner_fields(field):
     ppo = cfglib.builtin_config_path("ppo")
@@ -174,3 +180,44 @@ def test_ppo_refuses_the_off_policy_learner_fields(field):
         cfglib.load(ppo, [field])
     cfglib.load(ppo)  # as shipped it sets none of them
     cfglib.load(cfglib.builtin_config_path("quick"), [field])  # the off-policy agents read them
+
+
+def test_a_decay_over_the_run_counts_the_runs_updates():
+    quick = cfglib.builtin_config_path("quick")
+    over = [
+        "train.total_env_steps=90",
+        "env.num_envs=4",
+        "train.chunk_iterations=5",
+        "train.updates_per_iteration=3",
+    ]
+    cfg = cfglib.load(quick, [*over, "agent.lr_decay_updates=run"])
+    # 90 steps in chunks of 5 iterations x 4 envs = 20 steps: 5 whole chunks, 5 x 5 x 3 = 75 updates.
+    assert cfg.agent.lr_decay_updates == "run" and cfg.agent_updates() == 75
+    assert cfg.agent_config().lr_decay_updates == 75
+    assert cfg.agent_config() == cfg.agent.model_copy(update={"lr_decay_updates": 75})
+    # The run's length decides it, also through replace; the config keeps the word, not the count.
+    longer = cfg.replace(train={"total_env_steps": 200})
+    assert longer.agent_config().lr_decay_updates == 10 * 5 * 3
+    assert cfglib.from_dict(cfg.to_dict(), source="round trip") == cfg
+    assert cfg.to_dict()["agent"]["lr_decay_updates"] == "run"
+    plain = cfglib.load(quick, over)
+    assert plain.agent_config() is plain.agent  # nothing to resolve
+    assert (
+        cfglib.load(quick, [*over, "agent.lr_decay_updates=run", "agent.algo=ddpg"])
+        .agent_config()
+        .lr_decay_updates
+        == 75
+    )
+
+
+@pytest.mark.parametrize("algo", ["td3", "da_ddpg"])
+def test_a_decay_over_the_run_is_refused_where_networks_step_at_other_rates(algo):
+    with pytest.raises(ConfigError, match=rf"lr_decay_updates 'run' counts the run's updates, but {algo}"):
+        cfglib.load(cfglib.builtin_config_path("quick"), [f"agent.algo={algo}", "agent.lr_decay_updates=run"])
+
+
+def test_an_agent_config_with_run_left_unresolved_is_refused_by_the_optimisers():
+    from darcjax.algo.common import optimisers
+
+    with pytest.raises(ValueError, match="Config.agent_config"):
+        optimisers(cfglib.AgentConfig(lr_decay_updates="run"))

@@ -58,8 +58,11 @@ def test_the_shipped_weights_act_as_darcjax_acts():
 def test_its_config_is_what_configs_general_gives_with_the_runs_overrides():
     shipped_cfg = cfglib.load(FOLDER / "config.yaml")
     # The run's one override: the host-memory guard for its three seeds' pools, which changes no learning.
-    want = ["pools.max_memory_gb=40"]
-    assert shipped_cfg == cfglib.load(ROOT / "configs" / "general.yaml", want)
+    want = cfglib.load(ROOT / "configs" / "general.yaml", ["pools.max_memory_gb=40"])
+    # The run's config.yaml gives the decay as the count that `run` stood for in it.
+    assert want.agent.lr_decay_updates == "run" and shipped_cfg.agent.lr_decay_updates == 117_200
+    assert shipped_cfg.agent == want.agent_config()
+    assert shipped_cfg.replace(agent={"lr_decay_updates": "run"}) == want
     spec_steps = json.loads((FOLDER / "policy.json").read_text())["source"]["env_steps"]
     assert spec_steps <= shipped_cfg.pools.ordinary_capacity
     spec = load_policy(FOLDER).spec

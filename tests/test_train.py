@@ -322,13 +322,22 @@ def test_a_learning_rate_decay_that_does_not_span_the_run_is_pointed_out():
         if jax.tree_util.keystr(path).endswith(".count")
     ]
     assert len(counts) == 8 and set(counts) == {50} == {agent_updates(cfg)}
+    # A decay over the run is that count: the same run, to the last bit.
+    over_run, _ = jax.jit(make_train(tiny(*run, "agent.lr_decay_updates=run")))(seed_keys(0, 1))
+    assert all(
+        np.array_equal(a, b) for a, b in zip(jax.tree.leaves(over_run), jax.tree.leaves(state), strict=True)
+    )
 
     def notes(*extra):
         lines = []
         train._describe(make_trainer(tiny(*run, *extra)), 1, lines.append)
         return [x for x in lines if "lr_decay_updates" in x]
 
-    assert notes("agent.lr_decay_updates=50") == [] and notes() == []
+    assert (
+        notes("agent.lr_decay_updates=50") == []
+        and notes() == []
+        and notes("agent.lr_decay_updates=run") == []
+    )
     (short,) = notes("agent.lr_decay_updates=10", "agent.lr_final_fraction=0.1")
     assert "is 10 and the run makes 50 updates" in short
     assert "reach 0.1 x their start after 10 updates and stay there for the last 40" in short

@@ -1,6 +1,6 @@
 """Learning: the agents (DARC and its baselines) and the dual replay pools.
 
-``make_agent(cfg.agent, obs_size, action_size)`` is the only place that looks at ``agent.algo``.
+``make_agent(cfg.agent_config(), obs_size, action_size)`` is the only place that looks at ``agent.algo``.
 """
 
 from __future__ import annotations

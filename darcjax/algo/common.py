@@ -117,6 +117,12 @@ def optimisers(cfg: AgentConfig) -> tuple[optax.GradientTransformation, optax.Gr
     """(actor, critic) Adam optimisers; each network gets its own state of the matching one. With
     ``cfg.lr_decay_updates`` > 0 the step size follows a linear schedule (its state then counts the steps)."""
 
+    if cfg.lr_decay_updates == "run":
+        raise ValueError(
+            "agent.lr_decay_updates 'run' needs the run's length: build the agent from "
+            "Config.agent_config(), which counts it"
+        )
+
     def rate(lr: float) -> float | optax.Schedule:
         if cfg.lr_decay_updates == 0:
             return lr  # a float keeps the optimiser state of runs saved before the schedule existed

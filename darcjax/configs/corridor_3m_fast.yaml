@@ -18,9 +18,10 @@ agent:
   # they otherwise run into with more environments (the robot drives in small circles). One H100, 3 seeds each:
   # seed mean first at 0.95 after 1.85M steps (best 0.981) with it; best 0.920 in 3M steps without.
   action_penalty: 1.0
-  # Not the paper's constant rates: both fall linearly to 0 over the run's 23,600 cross updates (5,900
-  # iterations of 4), so the policy handed over at the end has stopped moving. Change it with the run length.
-  lr_decay_updates: 23600
+  # Not the paper's constant rates: both fall linearly to 0 over the run's cross updates (23,600 at its 3M
+  # steps: 5,900 iterations of 4), so the policy handed over at the end has stopped moving; `run` follows
+  # train.total_env_steps when that changes.
+  lr_decay_updates: run
   lr_final_fraction: 0.0
 pools:
   ordinary_capacity: 3100000  # holds the whole run (3.0M steps, warm-up included)

@@ -29,11 +29,11 @@ agent:
   # Not the paper's loss: + 1.0 * mean |pi(s)|^2 (as corridor_3m_fast.yaml). One H100, 3 seeds: held-out
   # procedural success 0.872 against 0.845 without it (20M steps then), corridor_2m 0.943 against 0.867.
   action_penalty: 1.0
-  # Not the paper's constant rates: both fall linearly to 0 over the run's 117,200 cross updates (293
-  # chunks of 25 iterations of 16), as corridor_3m_fast.yaml's do. One H100, 3 seeds, 30M steps with it:
-  # corridor_2m_test 0.898 and corridor_2m 0.967, against 0.769 and 0.943 for 12M steps at constant rates;
-  # the procedural held-out set 0.879 against 0.872. Change it with the run length (train says so).
-  lr_decay_updates: 117200
+  # Not the paper's constant rates: both fall linearly to 0 over the run's cross updates (117,200 at its
+  # 30M steps: 293 chunks of 25 iterations of 16), as corridor_3m_fast.yaml's do. One H100, 3 seeds, 30M
+  # steps with it: corridor_2m_test 0.898 and corridor_2m 0.967, against 0.769 and 0.943 for 12M steps at
+  # constant rates; the procedural held-out set 0.879 against 0.872.
+  lr_decay_updates: run
   lr_final_fraction: 0.0
 pools:
   ordinary_capacity: 30100000  # holds the whole run (30.04M transitions with the warm-up), as corridor_3m.yaml does
