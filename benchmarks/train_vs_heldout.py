@@ -1,13 +1,16 @@
 """How much of an export's held-out shortfall is the layouts being new: its greedy success on layouts of its
-own training bank against the procedural held-out layouts, the same number of each.
+own training bank against the procedural held-out layouts, family by family.
 
     python benchmarks/train_vs_heldout.py [--export general] [--layouts 1000] [--seed 1]
 
 One episode on each of the first ``--layouts`` layouts of the ``mix`` bank (the export's training config
 builds it: the layouts its environments started on) and of the ``heldout`` bank, with the evaluation
-settings of ``darcjax.export.sim_env`` and darcjax.algo's greedy acting rule. Prints one JSON line per bank
-(success, collision and timeout rates, SPL, path length) and one with the difference ``mix - heldout``. A
-small difference says the policy fails as often on layouts it trained on: what bounds it is not novelty.
+settings of ``darcjax.export.sim_env`` and darcjax.algo's greedy acting rule. Prints one JSON line per bank:
+success, collision and timeout rates, SPL and path length over all its episodes, and the same rates per
+layout family (``darcjax.env.families``). The two banks mix their families in other shares (the held-out
+set has no named corridors), so compare a family with itself: the last line gives ``mix - heldout`` for
+each family both banks hold. A difference near zero says the policy fails as often on layouts it trained
+on: what bounds it there is not novelty.
 """
 
 from __future__ import annotations
@@ -18,28 +21,44 @@ import time
 from typing import Any
 
 import jax
+import numpy as np
 
+from darcjax import xla_flags
 from darcjax.deploy.shipped import resolve
+from darcjax.env import families
 from darcjax.evaluation import make_rollout, summarize
 from darcjax.export import jax_policy, sim_env
 
 BANKS = ("mix", "heldout")
+RATES = ("success_rate", "collision_rate", "timeout_rate")
 
 
 def bank_summary(
     spec: Any, agent: Any, params: Any, arena: str, layouts: int, seed: int, **overrides: Any
-) -> dict:
-    """Greedy outcomes of ``layouts`` episodes, one on each of the bank's first layouts in order, of an
-    export's (``spec``, ``agent``, ``params``) as :func:`darcjax.export.jax_policy` gives them; ``overrides``
-    are EnvConfig fields on top of the export's env."""
+) -> dict[str, Any]:
+    """Greedy outcomes of ``layouts`` episodes, episode i on layout i of the bank, of an export's (``spec``,
+    ``agent``, ``params``) as :func:`darcjax.export.jax_policy` gives them; ``overrides`` are EnvConfig
+    fields on top of the export's env. ``first_variants``: the layouts the first (up to 8) episodes ran on."""
     if arena == "heldout":
         overrides = {"heldout_layouts": layouts, **overrides}
     env = sim_env(spec, arena, **overrides)
     rollout = jax.jit(make_rollout(env, agent, layouts, sweep=True))
     t0 = time.perf_counter()
-    out = summarize(rollout(params, jax.random.key(seed)))
-    row = {k: round(float(v), 4) for k, v in out.items()}
-    return {"bank": arena, **row, "wall_s": round(time.perf_counter() - t0, 2)}
+    out = rollout(params, jax.random.key(seed))
+    whole = summarize(out)
+    row: dict[str, Any] = {"bank": arena, "episodes": int(whole.pop("episodes"))}
+    row |= {k: round(float(v), 4) for k, v in whole.items()}
+    _, _, plan = families.bank_plan(env.config)
+    family = np.array([plan[i % len(plan)][0] for i in range(layouts)])
+    outcome = {k: np.asarray(getattr(out, k[: -len("_rate")])) for k in RATES}
+    row["families"] = {
+        f: {"episodes": int((family == f).sum())}
+        | {k: round(float(outcome[k][family == f].mean()), 4) for k in RATES}
+        for f in dict.fromkeys(family)
+    }
+    row["first_variants"] = [int(v) for v in np.asarray(out.variant)]
+    row["wall_s"] = round(time.perf_counter() - t0, 2)
+    return row
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -48,16 +67,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--layouts", type=int, default=1000, help="layouts of each bank, one episode each")
     p.add_argument("--seed", type=int, default=1, help="PRNG seed of the starts and goals")
     a = p.parse_args(argv)
+    xla_flags.apply()  # as the commands do
     policy = jax_policy(resolve(a.export))
     rows = [{"export": a.export, **bank_summary(*policy, bank, a.layouts, a.seed)} for bank in BANKS]
     for row in rows:
         print(json.dumps(row), flush=True)
-    keys = ("success_rate", "collision_rate", "timeout_rate", "spl")
-    print(
-        json.dumps(
-            {"export": a.export, "mix_minus_heldout": {k: round(rows[0][k] - rows[1][k], 4) for k in keys}}
-        )
-    )
+    train, held = (r["families"] for r in rows)
+    shared = {f: {k: round(train[f][k] - held[f][k], 4) for k in RATES} for f in train if f in held}
+    print(json.dumps({"export": a.export, "mix_minus_heldout": shared}))
     return 0
 
 

@@ -16,11 +16,14 @@ first computation, or set ``XLA_FLAGS`` before starting Python.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import MutableMapping
 
 ENV_VAR = "DARCJAX_TRITON_GEMM"
 FLAG = "--xla_gpu_enable_triton_gemm"
 _ON = {"1", "on", "true", "yes"}
+# The flag itself, not flags that begin with its name (``--xla_gpu_enable_triton_gemm_int4``).
+_NAMED = re.compile(rf"(?:^|\s){re.escape(FLAG)}(?:=|\s|$)")
 
 
 def apply(environ: MutableMapping[str, str] | None = None) -> str | None:
@@ -31,7 +34,7 @@ def apply(environ: MutableMapping[str, str] | None = None) -> str | None:
     if env.get(ENV_VAR, "").strip().lower() in _ON:
         return None
     current = env.get("XLA_FLAGS", "")
-    if FLAG in current:
+    if _NAMED.search(current):
         return None
     added = f"{FLAG}=false"
     env["XLA_FLAGS"] = f"{current} {added}".strip()

@@ -30,10 +30,19 @@ def test_opt_out_leaves_xla_default(value):
     assert env == {"DARCJAX_TRITON_GEMM": value, "XLA_FLAGS": "--xla_dump_to=/tmp/x"}
 
 
-def test_user_setting_wins():
-    env = {"XLA_FLAGS": "--xla_gpu_enable_triton_gemm=true", "DARCJAX_TRITON_GEMM": "0"}
+@pytest.mark.parametrize(
+    "flags", ["--xla_gpu_enable_triton_gemm=true", "--xla_dump_to=/tmp/x --xla_gpu_enable_triton_gemm=true"]
+)
+def test_user_setting_wins(flags):
+    env = {"XLA_FLAGS": flags, "DARCJAX_TRITON_GEMM": "0"}
     assert xla_flags.apply(env) is None
-    assert env["XLA_FLAGS"] == "--xla_gpu_enable_triton_gemm=true"
+    assert env["XLA_FLAGS"] == flags
+
+
+def test_a_flag_that_only_begins_with_its_name_is_another_flag():
+    env = {"XLA_FLAGS": "--xla_gpu_enable_triton_gemm_int4=true"}
+    assert xla_flags.apply(env) == "--xla_gpu_enable_triton_gemm=false"
+    assert env["XLA_FLAGS"] == "--xla_gpu_enable_triton_gemm_int4=true --xla_gpu_enable_triton_gemm=false"
 
 
 def test_commands_set_it_while_parsing(monkeypatch, tmp_path):

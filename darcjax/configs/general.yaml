@@ -8,7 +8,7 @@
 # below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;
 # corridor_3m.yaml has 16), not tuned. The action penalty is measured (docs/results.md, "general.yaml with
 # the action penalty"), and so are the 30M steps with both learning rates decaying to zero ("general.yaml
-# for 30M steps, learning rates decaying to zero"): 3 seeds took 255 s of training on one H100, and seed 2
+# for 30M steps, learning rates decaying to zero"): 3 seeds took 256 s of training on one H100, and seed 2
 # is the shipped `general` policy (darcjax/policies/general/README.md).
 base: corridor_3m.yaml
 env:
