@@ -14,7 +14,8 @@ that collided, the smallest beam reading and the goal's distance and heading; an
 episode began within 0.5 m of a surface. Prints one JSON line: the episodes' outcome rates, and over the
 collisions the share whose nearest surface lay inside the beams' field of view, a histogram of bearings
 in 30-degree bins from -180, the share whose nearest surface lay within 45 degrees of the goal's direction,
-and medians of the rest. ``--rows`` writes one JSON line per collision.
+and medians of the rest; on a procedural bank (``heldout``, ``mix``) the same per layout family under
+``by_family``. ``--rows`` writes one JSON line per collision.
 The bearing is of the pose before the last step: the robot moves at most ``v_max * control_dt`` (2.2 cm for
 the waffle) in it.
 """
@@ -32,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from darcjax.deploy.shipped import resolve
+from darcjax.env import families
 from darcjax.export import jax_policy, sim_env
 
 CLOSE = 0.5
@@ -156,6 +158,13 @@ def summary(rec: dict, fov: float) -> dict:
     return out
 
 
+def by_family(rec: dict, fov: float, family: np.ndarray) -> dict[str, dict]:
+    """:func:`summary` of each family's episodes; ``family`` (episodes,) names episode i's layout family."""
+    return {
+        f: summary({k: v[family == f] for k, v in rec.items()}, fov) for f in dict.fromkeys(family.tolist())
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--export", default="general", help="export folder, or a shipped policy's name")
@@ -174,6 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     env = sim_env(spec, a.arena)
     rec = rollout_last_steps(env, agent, params, a.episodes, a.seed)
     row = {"export": str(a.export), "arena": a.arena, "seed": a.seed, **summary(rec, env.config.lidar_fov)}
+    family = None
+    if env.procedural:  # environment i played layout i (the bank's order), as evaluate does
+        plan = families.bank_plan(env.config)[2]
+        family = np.array([plan[i % len(plan)][0] for i in range(a.episodes)])
+        row["by_family"] = by_family(rec, env.config.lidar_fov, family)
     row["wall_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(row), flush=True)
     if a.rows:
@@ -183,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
                     json.dumps(
                         {
                             "episode": int(i),
+                            **({} if family is None else {"family": str(family[i])}),
                             "pose": [round(float(x), 4) for x in rec["pose"][i]],
                             "clearance_m": round(float(rec["clearance"][i]), 4),
                             "bearing_deg": round(math.degrees(float(rec["bearing"][i])), 1),

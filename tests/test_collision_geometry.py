@@ -104,6 +104,18 @@ def test_summary_hand_counted():
     # toward the goal: 10 against 20 (yes), -100 against 0 (no), 170 against -170 (20 apart: yes)
     assert got["toward_goal_share"] == round(2 / 3, 4)
     assert got["median_goal_distance_m"] == 3.0 and got["median_abs_goal_heading_deg"] == 20.0
+    # By family: episodes 0, 2, 4 in rooms (one collision, at -100), 1 and 3 in corridors (two, both toward
+    # their goals).
+    fam = cg.by_family(rec, math.pi, np.array(["rooms", "corridor", "rooms", "corridor", "rooms"]))
+    assert list(fam) == ["rooms", "corridor"]
+    assert (fam["rooms"]["episodes"], fam["rooms"]["collisions"], fam["rooms"]["toward_goal_share"]) == (
+        3,
+        1,
+        0.0,
+    )
+    assert fam["rooms"]["success_rate"] == round(1 / 3, 4) and fam["rooms"]["timeout_rate"] == round(1 / 3, 4)
+    assert (fam["corridor"]["episodes"], fam["corridor"]["collisions"]) == (2, 2)
+    assert fam["corridor"]["toward_goal_share"] == 1.0 and fam["corridor"]["median_abs_bearing_deg"] == 90.0
 
 
 def test_rollout_outcomes_match_the_evaluation_rollout():
