@@ -67,7 +67,7 @@ def parse_args(argv: list[str] | None) -> tuple[argparse.Namespace, Config, list
         )
     if len(set(arenas)) != len(arenas):
         p.error(f"--arenas {a.arenas!r}: an arena is listed twice")
-    held = [x for x in arenas if x in cfglib.HELDOUT_SETS]
+    held = [x for x in arenas if x in cfglib.EVALUATION_ONLY]
     if held:
         p.error(
             f"--arenas {a.arenas!r}: {held[0]} is a held-out set (evaluation only); demonstrations are "

@@ -44,17 +44,22 @@ ARENAS = (
     "random",
     "mix",
     "heldout",
+    "validation",
 )
 """Names accepted by ``env.arena`` and ``train.eval_arena``: the named layouts, ``random`` (procedural rooms),
-``mix`` (a bank drawn from the :data:`MIX_FAMILIES` in ``env.mix``'s proportions) and ``heldout`` (the
-procedural held-out set: layouts from generator seeds reserved for evaluation)."""
+``mix`` (a bank drawn from the :data:`MIX_FAMILIES` in ``env.mix``'s proportions), ``heldout`` (the
+procedural held-out set: layouts from generator seeds reserved for the benchmark) and ``validation`` (the
+same families from seeds reserved for choosing checkpoints during training, apart from both)."""
 HELDOUT_SETS = ("corridor_3m_test", "corridor_2m_test", "heldout", "maze")
 """The held-out benchmark (``python -m darcjax.evaluate --suite heldout``): evaluation only, refused as a
 training arena (``env.arena``) and as a family of the mix."""
+EVALUATION_ONLY = (*HELDOUT_SETS, "validation")
+"""Arenas no training config may draw from: the held-out benchmark, and the validation set that a run's
+evaluations can choose its best checkpoint on without looking at the benchmark."""
 MIX_FAMILIES = ("corridor", "rooms", "corridor_3m", "corridor_2m")
 """Layout families a ``mix`` bank may draw from: procedural corridors, procedural rooms (the ``random``
 arena's generator), and the named training corridors with their obstacles jittered (``env.mix_jitter``)."""
-PROCEDURAL_ARENAS = ("mix", "heldout")
+PROCEDURAL_ARENAS = ("mix", "heldout", "validation")
 """Arenas whose bank holds one procedural layout per variant, each from its own generator seed."""
 ALGOS = ("darc", "td3", "ddpg", "da_ddpg", "ppo")
 """``ppo`` is Brax's PPO through :mod:`darcjax.env.adapters.brax` (the ``ppo`` section; extra ``brax``)."""
@@ -92,7 +97,7 @@ def _mix_pairs(value: Any) -> Any:
     else:
         raise ValueError("must be a mapping of family names to weights")
     names = [str(k) for k, _ in items]
-    held = [n for n in names if n in HELDOUT_SETS]
+    held = [n for n in names if n in EVALUATION_ONLY]
     if held:
         raise ValueError(
             f"{', '.join(held)} is held out (evaluation only: python -m darcjax.evaluate --suite heldout, or "
@@ -130,7 +135,7 @@ class EnvConfig(_Section):
     """The navigation task (algorithm.md section 1, platform.md)."""
 
     arena: Literal[ARENAS] = "open"
-    """The layouts episodes run in (see :data:`ARENAS`); a training config refuses the :data:`HELDOUT_SETS`."""
+    """The layouts episodes run in (see :data:`ARENAS`); a training config refuses the :data:`EVALUATION_ONLY` ones."""
     robot: Literal["waffle", "burger"] = "waffle"
     num_envs: PositiveInt = 64
     control_dt: Positive = 0.1
@@ -218,6 +223,9 @@ class EnvConfig(_Section):
     heldout_layouts: PositiveInt = 1000
     """Size of the ``heldout`` arena's bank: its first layouts (the benchmark is 1000; fewer evaluate on a
     prefix of the same layouts, for quick checks). Evaluation runs one episode on each, in order."""
+    validation_layouts: PositiveInt = 1000
+    """Size of the ``validation`` arena's bank (its first layouts; the procedural families in the held-out
+    set's shares, from seeds of their own). Evaluation runs one episode on each, in order."""
     bank_cache: bool = True
     """Keep built start banks in ``$DARCJAX_CACHE_DIR`` (default ``~/.cache/darcjax``) keyed by everything
     that determines them (the bank's config fields, darcjax's bank code, library versions), and load them
@@ -601,11 +609,11 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _trains_on_training_layouts(self) -> Config:
-        if self.env.arena in HELDOUT_SETS:
+        if self.env.arena in EVALUATION_ONLY:
             raise ValueError(
                 f"env.arena {self.env.arena!r} is a held-out set (evaluation only: train.eval_arena, or "
                 "python -m darcjax.evaluate --suite heldout) and cannot be trained on; train on "
-                f"{', '.join(a for a in ARENAS if a not in HELDOUT_SETS)}"
+                f"{', '.join(a for a in ARENAS if a not in EVALUATION_ONLY)}"
             )
         return self
 

@@ -50,7 +50,7 @@ def test_unknown_key_is_an_error_naming_it(tmp_path):
         ("env.num_envs=0", r"env\.num_envs: Input should be greater than 0 \(got 0\)"),
         (
             "env.arena=moon",
-            r"env\.arena: Input should be 'open', .*'random', 'mix' or 'heldout' \(got 'moon'\)",
+            r"env\.arena: Input should be 'open', .*'random', 'mix', 'heldout' or 'validation' \(got 'moon'\)",
         ),
         (
             "agent.algo=sac",

@@ -18,9 +18,10 @@ ROOT = Path(__file__).parent.parent
 GENERAL = cfglib.load(ROOT / "configs" / "general.yaml")
 
 BANKS = {
-    # every training family, two layouts each; and the procedural held-out set's first eight layouts
+    # every training family, two layouts each; and the held-out and validation sets' first eight layouts
     "mix": {"mix": {f: 1.0 for f in cfglib.MIX_FAMILIES}, "mix_layouts": 8},
     "heldout": {"heldout_layouts": 8},
+    "validation": {"validation_layouts": 8},
 }
 
 
@@ -59,11 +60,11 @@ def test_the_mix_trains_end_to_end_on_a_cpu(general_run):
     from darcjax.trainer import make_trainer
 
     d, cfg, result = general_run
-    assert cfg.env.arena == "mix" and cfg.train.eval_arena == "heldout"
+    assert cfg.env.arena == "mix" and cfg.train.eval_arena == "validation"
     rows = read_metrics(d)
     assert len(rows) == 4  # 160 env steps in chunks of 5 iterations x 8 environments
     assert all(np.isfinite(r["critic_loss"]) for r in rows)
-    # evaluated on the held-out set, one episode on each of its 8 layouts
+    # evaluated on the validation set, one episode on each of its 8 layouts
     assert result.final["episodes"] == 8
     evaluated = [r for r in rows if not np.isnan(r["eval_success_rate"])]
     assert len(evaluated) == 2
@@ -73,7 +74,7 @@ def test_the_mix_trains_end_to_end_on_a_cpu(general_run):
     tr = make_trainer(cfg)
     state = jax.jit(tr.init)(jax.random.PRNGKey(0))
     assert len(set(np.asarray(state.env.variant).tolist())) == cfg.env.num_envs
-    assert tr.eval_env.config.arena == "heldout" and tr.eval_env.num_variants == 8
+    assert tr.eval_env.config.arena == "validation" and tr.eval_env.num_variants == 8
 
 
 @pytest.mark.slow

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from darcjax import config as cfglib
-from darcjax.config import HELDOUT_SETS, MIX_FAMILIES, ConfigError
+from darcjax.config import EVALUATION_ONLY, MIX_FAMILIES, ConfigError
 from darcjax.env import families, layouts
-from darcjax.env.families import FAMILIES, HELDOUT, HELDOUT_ENTROPY, TRAIN
+from darcjax.env.families import FAMILIES, HELDOUT, HELDOUT_ENTROPY, TRAIN, VALIDATION, VALIDATION_ENTROPY
 
 ENV = cfglib.EnvConfig()
 
@@ -57,6 +57,28 @@ def test_heldout_and_training_seeds_differ_by_their_purpose_word_whatever_the_tr
         assert purpose == TRAIN and entropy == seed and len(plan) == 8
     purpose, entropy, _ = families.bank_plan(cfglib.EnvConfig(arena="heldout"))
     assert (purpose, entropy) == (HELDOUT, HELDOUT_ENTROPY)
+    purpose, entropy, plan = families.bank_plan(cfglib.EnvConfig(arena="validation", validation_layouts=6))
+    assert (purpose, entropy) == (VALIDATION, VALIDATION_ENTROPY) and len(plan) == 6
+
+
+def test_validation_seeds_differ_from_heldout_and_training_seeds():
+    # The validation set chooses checkpoints; the benchmark must not be what chose them, nor training what
+    # is validated on. Three purpose words, index for index and family for family, whatever the entropies.
+    assert len({TRAIN, HELDOUT, VALIDATION}) == 3
+    for name in ("corridor", "rooms"):
+        key = FAMILIES[name].key
+
+        def states(purpose, entropy, key=key):
+            return {
+                tuple(np.random.SeedSequence(entropy, spawn_key=(purpose, key, i)).generate_state(4))
+                for i in range(1000)
+            }
+
+        val = states(VALIDATION, VALIDATION_ENTROPY)
+        assert len(val) == 1000
+        assert not val & states(HELDOUT, HELDOUT_ENTROPY)
+        for entropy in (0, 1, VALIDATION_ENTROPY, HELDOUT_ENTROPY):
+            assert not val & states(TRAIN, entropy), (name, entropy)
 
 
 def test_no_heldout_layout_is_a_training_layout():
@@ -64,15 +86,18 @@ def test_no_heldout_layout_is_a_training_layout():
     # against the training banks of several seeds, and the named held-out sets against all of them.
     held = {s for name in ("corridor", "rooms") for s in _raw(HELDOUT, HELDOUT_ENTROPY, name, 500)}
     assert len(held) == 1000
+    val = {s for name in ("corridor", "rooms") for s in _raw(VALIDATION, VALIDATION_ENTROPY, name, 500)}
+    assert len(val) == 1000 and not val & held
     named = {_signature(layouts.arena(n)) for n in ("corridor_3m_test", "corridor_2m_test", "maze")}
     for seed in (0, 1, HELDOUT_ENTROPY):
         for name in MIX_FAMILIES:
             train = set(_raw(TRAIN, seed, name, 300))
             assert not held & train, (seed, name)
+            assert not val & train, (seed, name)
             assert not named & train, (seed, name)
 
 
-@pytest.mark.parametrize("arena", HELDOUT_SETS)
+@pytest.mark.parametrize("arena", EVALUATION_ONLY)
 def test_a_heldout_set_is_refused_as_the_training_arena(arena):
     with pytest.raises(ConfigError, match=f"env.arena '{arena}' is a held-out set"):
         cfglib.load(cfglib.builtin_config_path("quick"), [f"env.arena={arena}"])
@@ -81,7 +106,7 @@ def test_a_heldout_set_is_refused_as_the_training_arena(arena):
     assert cfg.train.eval_arena == arena
 
 
-@pytest.mark.parametrize("family", HELDOUT_SETS)
+@pytest.mark.parametrize("family", EVALUATION_ONLY)
 def test_a_heldout_set_is_refused_as_a_mix_family(family):
     with pytest.raises(ConfigError, match=f"{family} is held out"):
         cfglib.load(cfglib.builtin_config_path("general"), [f"env.mix={{corridor: 1, {family}: 1}}"])
@@ -103,7 +128,7 @@ def test_mix_weights_are_validated():
 def test_demonstrations_are_not_recorded_in_heldout_sets(tmp_path):
     from darcjax import collect
 
-    for arena in HELDOUT_SETS:
+    for arena in EVALUATION_ONLY:
         with pytest.raises(SystemExit) as e:
             collect.parse_args(
                 [
@@ -132,3 +157,16 @@ def test_the_heldout_bank_is_its_reserved_layouts_in_order():
             v.obstacles == first.obstacles and v.bounds == first.bounds
         )  # (each drew a usable layout first)
     assert [v.name for v in env.variants] == ["corridor", "rooms"] * 3
+
+
+def test_the_validation_bank_is_its_reserved_layouts_in_order():
+    from darcjax.env import make
+
+    env = make("validation", validation_layouts=4, goal_candidates=4)
+    plan = families.assign(dict(families.HELDOUT_MIX), 4)
+    for v, (name, i) in zip(env.variants, plan, strict=True):
+        fam = FAMILIES[name]
+        first = fam.draw(families.rng_for(VALIDATION, VALIDATION_ENTROPY, fam, i), env.config)
+        assert v.obstacles == first.obstacles and v.bounds == first.bounds
+    held = make("heldout", heldout_layouts=4, goal_candidates=4)
+    assert all(a.obstacles != b.obstacles for a, b in zip(env.variants, held.variants, strict=True))

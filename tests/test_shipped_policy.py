@@ -57,8 +57,11 @@ def test_the_shipped_weights_act_as_darcjax_acts():
 
 def test_its_config_is_what_configs_general_gives_with_the_runs_overrides():
     shipped_cfg = cfglib.load(FOLDER / "config.yaml")
-    # The run's one override: the host-memory guard for its three seeds' pools, which changes no learning.
-    want = cfglib.load(ROOT / "configs" / "general.yaml", ["pools.max_memory_gb=40"])
+    # The run's overrides: the host-memory guard for its three seeds' pools, which changes no learning, and
+    # its evaluations on the held-out set (general.yaml's validation set did not exist then).
+    want = cfglib.load(
+        ROOT / "configs" / "general.yaml", ["pools.max_memory_gb=40", "train.eval_arena=heldout"]
+    )
     # The run's config.yaml gives the decay as the count that `run` stood for in it.
     assert want.agent.lr_decay_updates == "run" and shipped_cfg.agent.lr_decay_updates == 117_200
     assert shipped_cfg.agent == want.agent_config()

@@ -1,8 +1,9 @@
 # The recommended config for a policy to deploy: DARC with the excellent-experience mix (as
 # corridor_3m.yaml) trained on a mix of layout families, 4,096 environments, each starting on its own layout
 # from a bank of 4,096 (procedural corridors and rooms, and the paper's two corridors with their obstacles
-# jittered), evaluated during training on the procedural held-out set (1,000 layouts from seeds reserved
-# for evaluation, one episode each). After training:
+# jittered), evaluated during training on the validation set (1,000 procedural layouts from seeds reserved
+# for choosing checkpoints, one episode each; the held-out benchmark's families and shares, not its
+# layouts), so the benchmark plays no part in choosing the best checkpoint. After training:
 #   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
 # Sized for one GPU (pools ~7.6 GB a seed). The batch size, updates per iteration and learning rates
 # below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;
@@ -39,12 +40,12 @@ pools:
   ordinary_capacity: 30100000  # holds the whole run (30.04M transitions with the warm-up), as corridor_3m.yaml does
   excellent_capacity: 2000000
 train:
-  total_env_steps: 30000000  # the procedural held-out success levels near 0.88 from about 14M steps
+  total_env_steps: 30000000  # the procedural held-out success levelled near 0.88 from about 14M steps
   warmup_transitions: 40960
   updates_per_iteration: 16  # to be tuned on a GPU
   chunk_iterations: 25
   eval_every: 1024000
-  eval_arena: heldout
+  eval_arena: validation  # the run of docs/results.md ran on heldout (then the only procedural evaluation set)
   eval_envs: 1000
   eval_episodes: 1000
   checkpoint_every: 2048000

@@ -1,5 +1,5 @@
 # general.yaml shrunk to a CPU: the layout mix (a bank of 32) with 8 environments, small networks, a few
-# chunks, evaluated on the first 8 held-out layouts. It shows the pipeline end to end in about a minute
+# chunks, evaluated on the first 8 validation layouts. It shows the pipeline end to end in about a minute
 # (the test suite runs it); it does not train a useful policy.
 base: general.yaml
 env:
@@ -7,6 +7,7 @@ env:
   num_envs: 8
   mix_layouts: 32
   heldout_layouts: 8
+  validation_layouts: 8
   max_steps: 60
 agent:
   actor_hidden: [32, 32]

@@ -1,8 +1,8 @@
-# general.yaml at the scale of one CPU: the same layout mix, bank and held-out evaluation, with 64
+# general.yaml at the scale of one CPU: the same layout mix, bank and validation evaluation, with 64
 # environments and 2 cross updates of batch 256 per iteration (16 sampled rows per stored transition, as
 # corridor_3m.yaml), 1M env steps. One seed trained in 61 minutes on a 2-core CPU (the first policy shipped
-# as `general`, since replaced by one trained with general.yaml on a GPU); its held-out table is in
-# docs/results.md. Below general.yaml's targets: the narrow held-out corridor (corridor_2m_test) mostly ends
+# as `general`, since replaced by one trained with general.yaml on a GPU; it chose its checkpoint on the
+# held-out set, train.eval_arena=heldout); its held-out table is in docs/results.md. Below general.yaml's targets: the narrow held-out corridor (corridor_2m_test) mostly ends
 # in collisions.
 base: general.yaml
 env:

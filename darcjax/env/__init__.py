@@ -21,7 +21,7 @@ from darcjax.env.layouts import ARENAS as LAYOUTS  # noqa: E402
 from darcjax.env.layouts import Layout, LayoutError  # noqa: E402
 from darcjax.env.navigation import EnvState, EpisodeMetrics, NavEnv, StartBank, make  # noqa: E402
 
-ARENAS = (*LAYOUTS, "random", "mix", "heldout")
+ARENAS = (*LAYOUTS, "random", "mix", "heldout", "validation")
 """Names accepted by :func:`make`: the named layouts, ``random``, and the procedural banks ``mix`` and
 ``heldout`` (:mod:`darcjax.env.families`)."""
 

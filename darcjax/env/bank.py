@@ -7,8 +7,9 @@ must be cheap. The env therefore precomputes on the host a bank of N start varia
   ``env.obstacle_jitter`` > 0, its own jittered obstacle positions (so jitter takes N distinct values,
   not a fresh continuous draw per episode);
 - ``random``: N = ``env.random_layouts`` procedural rooms, one start yaw each;
-- the procedural banks ``mix`` (N = ``env.mix_layouts``, the families of ``env.mix`` in its proportions)
-  and ``heldout`` (N = ``env.heldout_layouts``): one layout per variant, each drawn from its own generator
+- the procedural banks ``mix`` (N = ``env.mix_layouts``, the families of ``env.mix`` in its proportions),
+  ``heldout`` (N = ``env.heldout_layouts``) and ``validation`` (N = ``env.validation_layouts``): one layout
+  per variant, each drawn from its own generator
   seed (:mod:`darcjax.env.families`), with its own start yaw and goals from the same generator.
 
 Per variant the bank stores the obstacle (mocap) poses, the start pose, the noise-free lidar scan at the

@@ -8,10 +8,12 @@ bank mixing families fits one physics model: one mocap slot per shape and count 
 
 Seeds. Layout ``i`` of family ``f`` for purpose ``p`` comes from its own generator,
 ``numpy.random.SeedSequence(entropy, spawn_key=(p, f.key, i))``: for training ``p = TRAIN`` and ``entropy`` is
-``env.layout_seed``; the ``heldout`` set uses ``p = HELDOUT`` and the fixed entropy :data:`HELDOUT_ENTROPY`.
-The purpose word is part of every seed, so no training seed (whatever ``env.layout_seed``) equals a
-held-out seed, and a training config cannot reach the held-out purpose: only the ``heldout`` arena uses it,
-and a training config refuses that arena. (SeedSequence hashes its input into the generator state, so two
+``env.layout_seed``; the ``heldout`` set uses ``p = HELDOUT`` and the fixed entropy :data:`HELDOUT_ENTROPY`,
+the ``validation`` set (for choosing checkpoints during training) ``p = VALIDATION`` and
+:data:`VALIDATION_ENTROPY`. The purpose word is part of every seed, so no training seed (whatever
+``env.layout_seed``) equals a held-out or a validation seed, nor a validation seed a held-out one, and a
+training config cannot reach either purpose: only the ``heldout`` and ``validation`` arenas use them, and a
+training config refuses both. (SeedSequence hashes its input into the generator state, so two
 different seeds meeting in one state is excluded by odds of order 2^-128 (its 128-bit pool), not by arithmetic;
 ``tests/test_heldout.py`` checks the states and the layouts of the first thousand of each against the
 training ones.) A layout depends on its index only, so a smaller bank is a prefix of a larger one.
@@ -34,11 +36,13 @@ from darcjax.config import HELDOUT_SETS, MIX_FAMILIES, EnvConfig
 from darcjax.env import layouts
 from darcjax.env.layouts import Box, Layout, Obstacle
 
-TRAIN, HELDOUT = 0, 1
+TRAIN, HELDOUT, VALIDATION = 0, 1, 2
 """Purpose words of the generator seeds (the first spawn-key entry)."""
 HELDOUT_ENTROPY = 0x5EED_4E1D
 """Entropy of every held-out seed (training seeds take ``env.layout_seed``; the purpose word keeps them apart
 whatever its value)."""
+VALIDATION_ENTROPY = 0x5EED_7A11
+"""Entropy of every validation seed (the purpose word keeps them apart from the other two)."""
 HELDOUT_MIX = (("corridor", 0.5), ("rooms", 0.5))
 """The procedural held-out set's families and weights."""
 HELDOUT_SUITE: dict[str, dict[str, int]] = {
@@ -139,9 +143,12 @@ def assign(weights: dict[str, float], n: int) -> list[tuple[str, int]]:
 def bank_plan(cfg: EnvConfig) -> tuple[int, int, list[tuple[str, int]]]:
     """(purpose, entropy, assignment) of a procedural bank: ``mix`` from ``env.mix`` and
     ``env.mix_layouts`` with the training seeds, ``heldout`` from :data:`HELDOUT_MIX` and
-    ``env.heldout_layouts`` with the held-out seeds."""
+    ``env.heldout_layouts`` with the held-out seeds, ``validation`` from :data:`HELDOUT_MIX` and
+    ``env.validation_layouts`` with the validation seeds."""
     if cfg.arena == "heldout":
         return HELDOUT, HELDOUT_ENTROPY, assign(dict(HELDOUT_MIX), cfg.heldout_layouts)
+    if cfg.arena == "validation":
+        return VALIDATION, VALIDATION_ENTROPY, assign(dict(HELDOUT_MIX), cfg.validation_layouts)
     if cfg.arena == "mix":
         return TRAIN, cfg.layout_seed, assign(cfg.mix_weights(), cfg.mix_layouts)
     raise ValueError(f"arena {cfg.arena!r} has no procedural bank")
@@ -196,6 +203,8 @@ __all__ = [
     "HELDOUT_MIX",
     "HELDOUT_SUITE",
     "TRAIN",
+    "VALIDATION",
+    "VALIDATION_ENTROPY",
     "Family",
     "assign",
     "bank_plan",

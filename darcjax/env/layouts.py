@@ -517,7 +517,7 @@ def arena(name: str) -> Layout:
     if name == "random":
         h = RANDOM_HALF_SIZE
         return Layout(name="random", bounds=(-h, h, -h, h), goal_distance=(2.0, math.inf))
-    if name in ("mix", "heldout"):
+    if name in ("mix", "heldout", "validation"):
         raise LayoutError(
             f"arena {name!r} is a bank of procedural layouts, not one layout: darcjax.env.make({name!r}) builds "
             "it (its layouts are env.variants)"
