@@ -3,7 +3,7 @@
 Layout::
 
     config.yaml      the run's config (``darcjax.config.dump``)
-    run.json         {"seeds": N, "darcjax_version": ...}; written right after config.yaml
+    run.json         {"seeds": N, "darcjax_version": ..., "xla_flags": ...}; written right after config.yaml
     metrics.csv      one row per seed per chunk (:mod:`darcjax.runlog`), TensorBoard events under tb/
     checkpoints/     the last few full train states; best/: the best agent (:mod:`darcjax.checkpoints`)
     eval.json        {"final": {...}, "best": {...}} once the run is done
@@ -19,6 +19,7 @@ export commands import it; none of them imports another.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -113,7 +114,9 @@ def start_folder(run_dir: Path, config: Config, seeds: int) -> None:
     """Create ``run_dir`` (it must not exist) with its ``config.yaml`` and ``run.json``."""
     run_dir.mkdir(parents=True, exist_ok=False)
     cfglib.dump(config, run_dir / "config.yaml")
-    (run_dir / "run.json").write_text(json.dumps({"seeds": seeds, "darcjax_version": __version__}, indent=1))
+    # XLA_FLAGS as the run started: GPU programs compiled under other flags need not follow one path.
+    info = {"seeds": seeds, "darcjax_version": __version__, "xla_flags": os.environ.get("XLA_FLAGS", "")}
+    (run_dir / "run.json").write_text(json.dumps(info, indent=1))
 
 
 def read_run(run_dir: str | Path) -> tuple[Config, int]:

@@ -76,3 +76,16 @@ def test_xla_accepts_the_flag_on_cpu():
     bad = {**env, "XLA_FLAGS": "--xla_no_such_flag_darcjax=1"}
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=bad, timeout=120)
     assert r.returncode != 0  # so the check above would see a flag XLA dropped
+
+
+def test_a_run_folder_records_the_flags_it_started_with(tmp_path, monkeypatch):
+    import json
+
+    from darcjax import config as cfglib
+    from darcjax.run_folder import start_folder
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_backend_optimization_level=0 --xla_gpu_enable_triton_gemm=false")
+    start_folder(tmp_path / "r", cfglib.load(cfglib.builtin_config_path("quick")), 2)
+    info = json.loads((tmp_path / "r" / "run.json").read_text())
+    assert info["seeds"] == 2
+    assert info["xla_flags"] == "--xla_backend_optimization_level=0 --xla_gpu_enable_triton_gemm=false"
