@@ -38,7 +38,13 @@ def main() -> None:
         from darcjax.env import bank, make
 
         for arena in a.arena:
-            fields = ("mix_layouts", "heldout_layouts", "random_layouts", "start_variants")
+            fields = (
+                "mix_layouts",
+                "heldout_layouts",
+                "validation_layouts",
+                "random_layouts",
+                "start_variants",
+            )
             size = {} if a.layouts is None else dict.fromkeys(fields, a.layouts)
             cfg = EnvConfig(arena=arena, **size).resolved()
             t = time.perf_counter()

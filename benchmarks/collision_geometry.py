@@ -14,7 +14,7 @@ that collided, the smallest beam reading and the goal's distance and heading; an
 episode began within 0.5 m of a surface. Prints one JSON line: the episodes' outcome rates, and over the
 collisions the share whose nearest surface lay inside the beams' field of view, a histogram of bearings
 in 30-degree bins from -180, the share whose nearest surface lay within 45 degrees of the goal's direction,
-and medians of the rest; on a procedural bank (``heldout``, ``mix``) the same per layout family under
+and medians of the rest; on a procedural bank (``heldout``, ``validation``, ``mix``) the same per layout family under
 ``by_family``. ``--rows`` writes one JSON line per collision.
 The bearing is of the pose before the last step: the robot moves at most ``v_max * control_dt`` (2.2 cm for
 the waffle) in it.
@@ -33,7 +33,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from darcjax.deploy.shipped import resolve
-from darcjax.env import families
 from darcjax.export import jax_policy, sim_env
 
 CLOSE = 0.5
@@ -185,8 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     row = {"export": str(a.export), "arena": a.arena, "seed": a.seed, **summary(rec, env.config.lidar_fov)}
     family = None
     if env.procedural:  # environment i played layout i (the bank's order), as evaluate does
-        plan = families.bank_plan(env.config)[2]
-        family = np.array([plan[i % len(plan)][0] for i in range(a.episodes)])
+        family = np.array([env.variants[i % env.num_variants].name for i in range(a.episodes)])
         row["by_family"] = by_family(rec, env.config.lidar_fov, family)
     row["wall_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(row), flush=True)

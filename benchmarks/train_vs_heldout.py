@@ -7,7 +7,7 @@ One episode on each of the first ``--layouts`` layouts of the ``mix`` bank (the 
 builds it: the layouts its environments started on) and of the ``heldout`` bank, with the evaluation
 settings of ``darcjax.export.sim_env`` and darcjax.algo's greedy acting rule. Prints one JSON line per bank:
 success, collision and timeout rates, SPL and path length over all its episodes, and the same rates per
-layout family (``darcjax.env.families``). The two banks mix their families in other shares (the held-out
+layout family (the layout's name, ``darcjax.env.families``). The two banks mix their families in other shares (the held-out
 set has no named corridors), so compare a family with itself: the last line gives ``mix - heldout`` for
 each family both banks hold. A difference near zero says the policy fails as often on layouts it trained
 on: what bounds it there is not novelty.
@@ -25,7 +25,6 @@ import numpy as np
 
 from darcjax import xla_flags
 from darcjax.deploy.shipped import resolve
-from darcjax.env import families
 from darcjax.evaluation import make_rollout, summarize
 from darcjax.export import jax_policy, sim_env
 
@@ -48,8 +47,8 @@ def bank_summary(
     whole = summarize(out)
     row: dict[str, Any] = {"bank": arena, "episodes": int(whole.pop("episodes"))}
     row |= {k: round(float(v), 4) for k, v in whole.items()}
-    _, _, plan = families.bank_plan(env.config)
-    family = np.array([plan[i % len(plan)][0] for i in range(layouts)])
+    # Episode i ran on layout i (mod the bank's size); each procedural layout is named for its family.
+    family = np.array([env.variants[i % env.num_variants].name for i in range(layouts)])
     outcome = {k: np.asarray(getattr(out, k[: -len("_rate")])) for k in RATES}
     row["families"] = {
         f: {"episodes": int((family == f).sum())}

@@ -100,8 +100,8 @@ def _mix_pairs(value: Any) -> Any:
     held = [n for n in names if n in EVALUATION_ONLY]
     if held:
         raise ValueError(
-            f"{', '.join(held)} is held out (evaluation only: python -m darcjax.evaluate --suite heldout, or "
-            f"train.eval_arena) and cannot be trained on; families: {', '.join(MIX_FAMILIES)}"
+            f"{', '.join(held)} is held out (evaluation only: python -m darcjax.evaluate, or train.eval_arena) "
+            f"and cannot be trained on; families: {', '.join(MIX_FAMILIES)}"
         )
     unknown = [n for n in names if n not in MIX_FAMILIES]
     if unknown:
@@ -232,7 +232,7 @@ class EnvConfig(_Section):
     from there instead of building again; false builds every time and writes nothing."""
     grid_resolution: Positive | None = None
     """Occupancy-grid cell size (metres) for goal reachability and shortest paths. None (default): 0.05 m on
-    the named arenas and ``random``, 0.1 m on the procedural banks (``mix``, ``heldout``: a 4 times smaller
+    the named arenas and ``random``, 0.1 m on the procedural banks (``mix``, ``heldout``, ``validation``: a 4 times smaller
     grid per layout to build, thousands of layouts)."""
     goal_clearance: Positive = 0.35
     """Minimum distance from a goal (and the start) to any obstacle surface (metres)."""
@@ -244,8 +244,8 @@ class EnvConfig(_Section):
     draws one."""
     layout_seed: int = 0
     """Seed of the host-side generator that builds the bank (start yaws, jitter, goals, random layouts);
-    for ``mix``, the entropy of every layout's own seed (the ``heldout`` arena ignores it: its seeds are
-    reserved, see :mod:`darcjax.env.families`)."""
+    for ``mix``, the entropy of every layout's own seed (the ``heldout`` and ``validation`` arenas ignore it:
+    their seeds are reserved, see :mod:`darcjax.env.families`)."""
     start_yaw: Range | None = None
     """Range (rad) the start heading is drawn from, per bank variant. None (default): each layout's own
     (every direction, (-pi, pi), on all shipped layouts)."""
@@ -479,8 +479,8 @@ class TrainConfig(_Section):
     eval_every: Annotated[int, Field(ge=0)] = 100_000
     """Environment steps between evaluations (0: only at the end)."""
     eval_arena: Literal[ARENAS] | None = None
-    """Arena of the evaluations during training (a held-out set, say: ``heldout`` runs one episode on each
-    of its layouts); None means the training arena."""
+    """Arena of the evaluations during training, which choose the best checkpoint (``validation``, say: one
+    episode on each of its layouts, none of them the benchmark's); None means the training arena."""
     eval_envs: PositiveInt = 256
     eval_episodes: PositiveInt = 256
     checkpoint_every: Annotated[int, Field(ge=0)] = 200_000
@@ -611,8 +611,8 @@ class Config(_Section):
     def _trains_on_training_layouts(self) -> Config:
         if self.env.arena in EVALUATION_ONLY:
             raise ValueError(
-                f"env.arena {self.env.arena!r} is a held-out set (evaluation only: train.eval_arena, or "
-                "python -m darcjax.evaluate --suite heldout) and cannot be trained on; train on "
+                f"env.arena {self.env.arena!r} is a held-out set or the validation set (evaluation only: "
+                "train.eval_arena, or python -m darcjax.evaluate) and cannot be trained on; train on "
                 f"{', '.join(a for a in ARENAS if a not in EVALUATION_ONLY)}"
             )
         return self

@@ -40,7 +40,7 @@ import jax
 import numpy as np
 
 from darcjax import __version__
-from darcjax.config import Config, ConfigError
+from darcjax.config import EVALUATION_ONLY, Config, ConfigError
 from darcjax.env import robot as robot_lib
 from darcjax.planner import make_planner, make_planner_rollout
 from darcjax.types import Transition
@@ -367,6 +367,8 @@ def collect(
         raise ValueError(f"transitions must be at least 1 (got {transitions})")
     seed = config.train.seed if seed is None else seed
     arenas = list(arenas) if arenas else [config.env.arena]
+    if held := [a for a in arenas if a in EVALUATION_ONLY]:
+        raise ValueError(f"{held[0]} is evaluation only; demonstrations are training experience")
     n_envs = num_envs or config.env.num_envs
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ARRAYS}
     stats = []

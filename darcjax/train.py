@@ -239,7 +239,7 @@ def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
             where = f"end the run at {1 - (1 - final) * updates / decay:.3g} x their start, not at {final:g}"
         log(
             f"note: agent.lr_decay_updates is {decay:,} and the run makes {updates:,} updates per seed: the "
-            f"learning rates {where} (set agent.lr_decay_updates={updates} to decay over the whole run)"
+            f"learning rates {where} (set agent.lr_decay_updates={updates}, or run, to decay over the whole run)"
         )
     with_pools = pool_mb <= tc.checkpoint_pools_max_mb
     if not with_pools:

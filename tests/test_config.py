@@ -200,6 +200,11 @@ def test_a_decay_over_the_run_counts_the_runs_updates():
     assert longer.agent_config().lr_decay_updates == 10 * 5 * 3
     assert cfglib.from_dict(cfg.to_dict(), source="round trip") == cfg
     assert cfg.to_dict()["agent"]["lr_decay_updates"] == "run"
+    # the shipped configs' decays, at their lengths
+    assert (
+        cfglib.load(cfglib.builtin_config_path("corridor_3m_fast")).agent_config().lr_decay_updates == 23_600
+    )
+    assert cfglib.load(cfglib.builtin_config_path("general")).agent_config().lr_decay_updates == 117_200
     plain = cfglib.load(quick, over)
     assert plain.agent_config() is plain.agent  # nothing to resolve
     assert (

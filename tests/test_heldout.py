@@ -99,7 +99,7 @@ def test_no_heldout_layout_is_a_training_layout():
 
 @pytest.mark.parametrize("arena", EVALUATION_ONLY)
 def test_a_heldout_set_is_refused_as_the_training_arena(arena):
-    with pytest.raises(ConfigError, match=f"env.arena '{arena}' is a held-out set"):
+    with pytest.raises(ConfigError, match=f"env.arena '{arena}' is a held-out set or the validation set"):
         cfglib.load(cfglib.builtin_config_path("quick"), [f"env.arena={arena}"])
     # ... but is an evaluation arena
     cfg = cfglib.load(cfglib.builtin_config_path("quick"), [f"train.eval_arena={arena}"])
@@ -125,10 +125,14 @@ def test_mix_weights_are_validated():
     assert cfglib.from_dict(c.to_dict()) == c  # a mapping in YAML, the same config back
 
 
-def test_demonstrations_are_not_recorded_in_heldout_sets(tmp_path):
+def test_demonstrations_are_not_recorded_in_heldout_sets(tmp_path, capsys):
     from darcjax import collect
+    from darcjax.demonstrations import collect as record
 
     for arena in EVALUATION_ONLY:
+        # the library refuses it too, before building anything
+        with pytest.raises(ValueError, match=f"{arena} is evaluation only"):
+            record(cfglib.load(cfglib.builtin_config_path("quick")), 10, arenas=["open", arena])
         with pytest.raises(SystemExit) as e:
             collect.parse_args(
                 [
@@ -142,7 +146,7 @@ def test_demonstrations_are_not_recorded_in_heldout_sets(tmp_path):
                     f"open,{arena}",
                 ]
             )
-        assert e.value.code == 2
+        assert e.value.code == 2 and f"{arena} is a held-out set (evaluation only)" in capsys.readouterr().err
 
 
 def test_the_heldout_bank_is_its_reserved_layouts_in_order():
@@ -168,5 +172,4 @@ def test_the_validation_bank_is_its_reserved_layouts_in_order():
         fam = FAMILIES[name]
         first = fam.draw(families.rng_for(VALIDATION, VALIDATION_ENTROPY, fam, i), env.config)
         assert v.obstacles == first.obstacles and v.bounds == first.bounds
-    held = make("heldout", heldout_layouts=4, goal_candidates=4)
-    assert all(a.obstacles != b.obstacles for a, b in zip(env.variants, held.variants, strict=True))
+    assert [v.name for v in env.variants] == ["corridor", "rooms"] * 2

@@ -343,7 +343,9 @@ def test_a_learning_rate_decay_that_does_not_span_the_run_is_pointed_out():
     assert "reach 0.1 x their start after 10 updates and stay there for the last 40" in short
     # 200 updates of decay to 0 over a run of 50: the rates end at 1 - 50 / 200 of their start
     (long,) = notes("agent.lr_decay_updates=200")
-    assert "end the run at 0.75 x their start, not at 0" in long and "agent.lr_decay_updates=50 " in long
+    assert (
+        "end the run at 0.75 x their start, not at 0" in long and "agent.lr_decay_updates=50, or run," in long
+    )
     # a "decay" to the start changes nothing; TD3's actors step every second update, so no count applies
     assert notes("agent.lr_decay_updates=10", "agent.lr_final_fraction=1.0") == []
     assert notes("agent.lr_decay_updates=10", "agent.algo=td3") == []

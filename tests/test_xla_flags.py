@@ -31,7 +31,12 @@ def test_opt_out_leaves_xla_default(value):
 
 
 @pytest.mark.parametrize(
-    "flags", ["--xla_gpu_enable_triton_gemm=true", "--xla_dump_to=/tmp/x --xla_gpu_enable_triton_gemm=true"]
+    "flags",
+    [
+        "--xla_gpu_enable_triton_gemm=true",
+        "--xla_dump_to=/tmp/x --xla_gpu_enable_triton_gemm=true",
+        "--xla_gpu_enable_triton_gemm",
+    ],
 )
 def test_user_setting_wins(flags):
     env = {"XLA_FLAGS": flags, "DARCJAX_TRITON_GEMM": "0"}

@@ -3,7 +3,9 @@
 # from a bank of 4,096 (procedural corridors and rooms, and the paper's two corridors with their obstacles
 # jittered), evaluated during training on the validation set (1,000 procedural layouts from seeds reserved
 # for choosing checkpoints, one episode each; the held-out benchmark's families and shares, not its
-# layouts), so the benchmark plays no part in choosing the best checkpoint. After training:
+# layouts), so the benchmark plays no part in choosing the best checkpoint. After training, choose the seed
+# to export on the validation set too, then report the benchmark:
+#   python -m darcjax.evaluate --run RUN --arena validation --episodes 1000 --json validation.json
 #   python -m darcjax.evaluate --run RUN --suite heldout --json heldout.json
 # Sized for one GPU (pools ~7.6 GB a seed). The batch size, updates per iteration and learning rates
 # below are a starting point chosen by the replay ratio (8 sampled rows per stored transition;

@@ -13,7 +13,8 @@ agent:
   actor_hidden: [32, 32]
   critic_hidden: [32, 32]
   batch_size: 32
-  lr_decay_updates: 0  # constant rates: general.yaml's decay spans its own 30M-step run
+  # constant rates, as this config's recorded runs; general.yaml's `run` would decay over this run
+  lr_decay_updates: 0
 pools:
   ordinary_capacity: 2000
   excellent_capacity: 500

@@ -22,7 +22,7 @@ from darcjax.env.layouts import Layout, LayoutError  # noqa: E402
 from darcjax.env.navigation import EnvState, EpisodeMetrics, NavEnv, StartBank, make  # noqa: E402
 
 ARENAS = (*LAYOUTS, "random", "mix", "heldout", "validation")
-"""Names accepted by :func:`make`: the named layouts, ``random``, and the procedural banks ``mix`` and
-``heldout`` (:mod:`darcjax.env.families`)."""
+"""Names accepted by :func:`make`: the named layouts, ``random``, and the procedural banks ``mix``,
+``heldout`` and ``validation`` (:mod:`darcjax.env.families`)."""
 
 __all__ = ["ARENAS", "EnvState", "EpisodeMetrics", "Layout", "LayoutError", "NavEnv", "StartBank", "make"]

@@ -120,7 +120,7 @@ assert set(HELDOUT_SUITE) == set(HELDOUT_SETS)
 
 
 def rng_for(purpose: int, entropy: int, family: Family, index: int) -> np.random.Generator:
-    """The generator of layout ``index`` of ``family`` for ``purpose`` (TRAIN or HELDOUT)."""
+    """The generator of layout ``index`` of ``family`` for ``purpose`` (TRAIN, HELDOUT or VALIDATION)."""
     return np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(purpose, family.key, index)))
 
 

@@ -43,7 +43,7 @@ IDS = {
     "random": "darcjax/Random-v0",
     "mix": "darcjax/Mix-v0",
 }
-"""Training arena -> its registered Gymnasium id (the held-out sets stay evaluation only)."""
+"""Training arena -> its registered Gymnasium id (the held-out and validation sets stay evaluation only)."""
 
 EPISODE_METRICS = {
     "success": "success",
