@@ -8,6 +8,7 @@ them, not the sum. XLA's flags are the commands' (:mod:`darcjax.xla_flags`), and
 
     python benchmarks/compile_programs.py --config configs/corridor_3m.yaml
     python benchmarks/compile_programs.py --config configs/general.yaml --programs init evaluate
+    python benchmarks/compile_programs.py --config configs/corridor_3m_fast.yaml --programs init agent_init env_reset pools_init
 """
 
 from __future__ import annotations
@@ -22,16 +23,20 @@ import numpy as np
 
 from darcjax import __version__, xla_flags
 from darcjax import config as cfglib
+from darcjax.algo import pools
 from darcjax.train import compiled
 from darcjax.trainer import make_trainer
 
 PROGRAMS = ("init", "warmup", "chunk", "evaluate")
+INIT_PARTS = ("agent_init", "env_reset", "pools_init")
+"""The init program's three parts, each compiled alone (one seed; asked for by name): the networks and
+optimiser states, the environments' first reset from the start bank, and the empty pools."""
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--config", default="configs/corridor_3m.yaml")
-    p.add_argument("--programs", nargs="+", choices=PROGRAMS, default=list(PROGRAMS))
+    p.add_argument("--programs", nargs="+", choices=PROGRAMS + INIT_PARTS, default=list(PROGRAMS))
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     a = p.parse_args()
     xla_flags.apply()  # as the commands do
@@ -49,6 +54,12 @@ def main() -> None:
         "warmup": (fns.warmup, (state,)),
         "chunk": (fns.chunk, (state, 0)),
         "evaluate": (fns.evaluate, (state.agent, eval_keys, np.int32(0))),
+        "agent_init": (jax.jit(jax.vmap(tr.agent.init)), (keys,)),
+        "env_reset": (jax.jit(jax.vmap(lambda k: tr.env.reset_batch(k, cfg.env.num_envs))), (keys,)),
+        "pools_init": (
+            jax.jit(lambda: pools.init(cfg.pools, tr.env.observation_size, tr.env.action_size)),
+            (),
+        ),
     }
     row: dict = {
         "config": a.config,
