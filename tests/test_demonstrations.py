@@ -254,3 +254,17 @@ def test_shipped_darc_pee_demonstrations_load():
     assert t.reward.shape == (2000,)
     meta = dm.load(cfg.pools.demonstrations).metadata
     assert meta["arenas"] == ["corridor_3m"] and meta["collection"][0]["success_rate"] >= 0.95
+
+
+def test_shipped_corridor_2m_demonstrations_load_for_the_2m_ablation():
+    # The paper's 2 m corridor arms (its Fig. 10): darc_pee.yaml on corridor_2m with the 2 m recording.
+    over = [
+        "env.arena=corridor_2m",
+        "train.eval_arena=corridor_2m",
+        "pools.demonstrations=demos/corridor_2m.npz",
+    ]
+    cfg = cfglib.load(cfglib.builtin_config_path("darc_pee"), over)
+    t = dm.load_for_config(cfg.pools.demonstrations, cfg)
+    assert t.reward.shape == (2000,)
+    meta = dm.load(cfg.pools.demonstrations).metadata
+    assert meta["arenas"] == ["corridor_2m"] and meta["collection"][0]["success_rate"] >= 0.95
