@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from darcjax.deploy.shipped import resolve
+from darcjax.evaluation import sweep_layout_names
 from darcjax.export import jax_policy, sim_env
 
 CLOSE = 0.5
@@ -184,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     row = {"export": str(a.export), "arena": a.arena, "seed": a.seed, **summary(rec, env.config.lidar_fov)}
     family = None
     if env.procedural:  # environment i played layout i (the bank's order), as evaluate does
-        family = np.array([env.variants[i % env.num_variants].name for i in range(a.episodes)])
+        family = np.array(sweep_layout_names(env, a.episodes))
         row["by_family"] = by_family(rec, env.config.lidar_fov, family)
     row["wall_s"] = round(time.perf_counter() - t0, 1)
     print(json.dumps(row), flush=True)

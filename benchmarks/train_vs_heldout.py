@@ -25,7 +25,7 @@ import numpy as np
 
 from darcjax import xla_flags
 from darcjax.deploy.shipped import resolve
-from darcjax.evaluation import make_rollout, summarize
+from darcjax.evaluation import make_rollout, summarize, sweep_layout_names
 from darcjax.export import jax_policy, sim_env
 
 BANKS = ("mix", "heldout")
@@ -47,8 +47,7 @@ def bank_summary(
     whole = summarize(out)
     row: dict[str, Any] = {"bank": arena, "episodes": int(whole.pop("episodes"))}
     row |= {k: round(float(v), 4) for k, v in whole.items()}
-    # Episode i ran on layout i (mod the bank's size); each procedural layout is named for its family.
-    family = np.array([env.variants[i % env.num_variants].name for i in range(layouts)])
+    family = np.array(sweep_layout_names(env, layouts))
     outcome = {k: np.asarray(getattr(out, k[: -len("_rate")])) for k in RATES}
     row["families"] = {
         f: {"episodes": int((family == f).sum())}

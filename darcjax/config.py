@@ -63,6 +63,9 @@ PROCEDURAL_ARENAS = ("mix", "heldout", "validation")
 """Arenas whose bank holds one procedural layout per variant, each from its own generator seed."""
 ALGOS = ("darc", "td3", "ddpg", "da_ddpg", "ppo")
 """``ppo`` is Brax's PPO through :mod:`darcjax.env.adapters.brax` (the ``ppo`` section; extra ``brax``)."""
+ONE_STEP_PER_UPDATE = ("darc", "ddpg")
+"""The algorithms whose every network takes one optimiser step per update, so that a learning-rate decay
+counted in optimiser steps is counted in the run's updates (TD3's actor and DA-DDPG's critic do not)."""
 
 Range = tuple[float, float]
 """(low, high), low <= high."""
@@ -423,7 +426,7 @@ class AgentConfig(_Section):
                 f"agent.exploration_noise_max {self.exploration_noise_max} is below agent.exploration_noise "
                 f"{self.exploration_noise}; it must be at least that (the first environment's noise)"
             )
-        if self.lr_decay_updates == "run" and self.algo in ("td3", "da_ddpg"):
+        if self.lr_decay_updates == "run" and self.algo not in (*ONE_STEP_PER_UPDATE, "ppo"):
             raise ValueError(
                 f"agent.lr_decay_updates 'run' counts the run's updates, but {self.algo}'s networks do not all "
                 "step once per update; give it a number of optimiser steps (see its docstring)"
@@ -649,12 +652,9 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _steps_fit_int32(self) -> Config:
-        # The counter ends at the warm-up's whole iterations plus whole chunks (trainer.num_chunks).
+        # The counter ends at the warm-up's whole iterations plus whole chunks.
         n, tc = self.env.num_envs, self.train
-        per_chunk = tc.chunk_iterations * n
-        last = (
-            math.ceil(tc.warmup_transitions / n) * n + math.ceil(tc.total_env_steps / per_chunk) * per_chunk
-        )
+        last = (math.ceil(tc.warmup_transitions / n) + self.num_chunks() * tc.chunk_iterations) * n
         if last > INT32_MAX:
             raise ValueError(
                 f"train.total_env_steps ({tc.total_env_steps:,}) with train.warmup_transitions "
@@ -663,13 +663,15 @@ class Config(_Section):
             )
         return self
 
+    def num_chunks(self) -> int:
+        """Chunks needed to reach ``train.total_env_steps``: ``ceil(total_env_steps / (chunk_iterations *
+        env.num_envs))`` (warm-up steps are not counted)."""
+        return math.ceil(self.train.total_env_steps / (self.train.chunk_iterations * self.env.num_envs))
+
     def agent_updates(self) -> int:
         """Updates one seed's run makes (cross updates for DARC): ``train.updates_per_iteration`` in every
-        iteration of its whole chunks, ``ceil(total_env_steps / (chunk_iterations * env.num_envs))`` of
-        them; the warm-up makes none."""
-        tc = self.train
-        chunks = math.ceil(tc.total_env_steps / (tc.chunk_iterations * self.env.num_envs))
-        return chunks * tc.chunk_iterations * tc.updates_per_iteration
+        iteration of its whole chunks (:meth:`num_chunks`); the warm-up makes none."""
+        return self.num_chunks() * self.train.chunk_iterations * self.train.updates_per_iteration
 
     def agent_config(self) -> AgentConfig:
         """The agent section as the agent is built from it: ``lr_decay_updates: run`` replaced by

@@ -122,6 +122,13 @@ def make_rollout(
     return rollout
 
 
+def sweep_layout_names(env: Any, episodes: int, first: int = 0) -> list[str]:
+    """The layout name of each of ``episodes`` episodes of a sweep (:func:`make_rollout` with ``sweep``):
+    episode i runs on bank variant ``first + i`` modulo the bank size. On a procedural bank the name is the
+    layout's family."""
+    return [env.variants[(first + i) % env.num_variants].name for i in range(episodes)]
+
+
 def empty_record(num_envs: int) -> dict[str, jax.Array]:
     """Per-env outcome slots (num_envs,) for rollouts that keep each env's first finished episode."""
     zeros_f, zeros_b = jnp.zeros(num_envs), jnp.zeros(num_envs, bool)

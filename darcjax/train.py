@@ -229,7 +229,7 @@ def _describe(tr: Trainer, seeds: int, log: Any) -> bool:
     )
     # Only where every network steps once per update (TD3's actor and DA-DDPG's critics do not), and only for
     # a decay that changes the rates. A number counts optimiser steps, not the run's (`run` follows it).
-    if decay and decay != updates and final != 1.0 and ac.algo in ("darc", "ddpg"):
+    if decay and decay != updates and final != 1.0 and ac.algo in cfglib.ONE_STEP_PER_UPDATE:
         if decay < updates:
             where = (
                 f"reach {final:g} x their start after {decay:,} updates and stay there for the last "

@@ -327,7 +327,7 @@ def _data_parallel(
 
 def num_chunks(config: Config) -> int:
     """Chunks needed to reach ``train.total_env_steps`` (warm-up steps are not counted)."""
-    return math.ceil(config.train.total_env_steps / (config.train.chunk_iterations * config.env.num_envs))
+    return config.num_chunks()
 
 
 def stored_transitions(config: Config) -> int:

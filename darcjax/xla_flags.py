@@ -3,8 +3,8 @@
 On a GPU, XLA may generate each matrix product of the training program with Triton and autotunes those
 kernels while compiling. For darcjax's small networks that is about half the cold compile: on one H100,
 in one job, ``corridor_3m_fast.yaml``'s "compiled in" falls from 32.2 s to 16.4 s with Triton's GEMMs off,
-while the loop steps 5% slower (128k against 135k env steps/s; docs/benchmarks.md, "Compilation"). For runs of minutes that trade favours the
-shorter compile, so ``python -m darcjax.train``, ``evaluate``, ``export`` and ``collect`` call :func:`apply`
+while the loop steps 5% slower (128k against 135k env steps/s; docs/benchmarks.md, "Compilation"). For
+runs of minutes that trade favours the shorter compile, so ``python -m darcjax.train``, ``evaluate``, ``export`` and ``collect`` call :func:`apply`
 before their first computation. CPUs ignore the flag.
 
 ``DARCJAX_TRITON_GEMM=1`` (or ``on``, ``true``, ``yes``) leaves XLA's default, and so does an

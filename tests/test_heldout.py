@@ -149,27 +149,19 @@ def test_demonstrations_are_not_recorded_in_heldout_sets(tmp_path, capsys):
         assert e.value.code == 2 and f"{arena} is a held-out set (evaluation only)" in capsys.readouterr().err
 
 
-def test_the_heldout_bank_is_its_reserved_layouts_in_order():
+@pytest.mark.parametrize(
+    ("arena", "purpose", "entropy", "n"),
+    [("heldout", HELDOUT, HELDOUT_ENTROPY, 6), ("validation", VALIDATION, VALIDATION_ENTROPY, 4)],
+)
+def test_the_reserved_banks_are_their_reserved_layouts_in_order(arena, purpose, entropy, n):
     from darcjax.env import make
 
-    env = make("heldout", heldout_layouts=6, goal_candidates=4)
-    plan = families.assign(dict(families.HELDOUT_MIX), 6)
+    env = make(arena, **{f"{arena}_layouts": n}, goal_candidates=4)
+    plan = families.assign(dict(families.HELDOUT_MIX), n)
     for v, (name, i) in zip(env.variants, plan, strict=True):
         fam = FAMILIES[name]
-        first = fam.draw(families.rng_for(HELDOUT, HELDOUT_ENTROPY, fam, i), env.config)
+        first = fam.draw(families.rng_for(purpose, entropy, fam, i), env.config)
         assert (
             v.obstacles == first.obstacles and v.bounds == first.bounds
         )  # (each drew a usable layout first)
-    assert [v.name for v in env.variants] == ["corridor", "rooms"] * 3
-
-
-def test_the_validation_bank_is_its_reserved_layouts_in_order():
-    from darcjax.env import make
-
-    env = make("validation", validation_layouts=4, goal_candidates=4)
-    plan = families.assign(dict(families.HELDOUT_MIX), 4)
-    for v, (name, i) in zip(env.variants, plan, strict=True):
-        fam = FAMILIES[name]
-        first = fam.draw(families.rng_for(VALIDATION, VALIDATION_ENTROPY, fam, i), env.config)
-        assert v.obstacles == first.obstacles and v.bounds == first.bounds
-    assert [v.name for v in env.variants] == ["corridor", "rooms"] * 2
+    assert [v.name for v in env.variants] == ["corridor", "rooms"] * (n // 2)
